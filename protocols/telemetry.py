@@ -41,7 +41,6 @@ import math
 import operator
 import struct
 from dataclasses import dataclass
-from enum import IntEnum
 from functools import cache
 from importlib import resources
 from pathlib import Path
@@ -50,20 +49,12 @@ from typing import TYPE_CHECKING, Final
 import cantools
 
 from protocols.crc import frame_crc
+from protocols.domain import Wheel
 from protocols.errors import FrameError
 
 if TYPE_CHECKING:
     from cantools.database.can import Database
     from cantools.database.can import Message as DbcMessage
-
-
-class Wheel(IntEnum):
-    """Wheel numbers as they appear on the bus (ID = 0x200 + wheel)."""
-
-    FRONT_LEFT = 1
-    FRONT_RIGHT = 2
-    REAR_LEFT = 3
-    REAR_RIGHT = 4
 
 
 MOTOR_TELEMETRY_IDS: Final[tuple[int, ...]] = (0x201, 0x202, 0x203, 0x204)
