@@ -118,7 +118,7 @@ class DetectorConfig:
     calibration_s: float = 2.0
     calibration_min_samples: int = 50
     #: Prior standard deviations of the baseline around the nominal motor (relative / volts).
-    prior_resistance_rel: float = 0.15
+    prior_resistance_rel: float = 0.25
     prior_emf_rel: float = 0.10
     prior_offset_v: float = 0.05
     #: Bounded drift rates the baseline may follow once calibrated. Copper heats at most about
@@ -130,6 +130,8 @@ class DetectorConfig:
     #: in the regressors (errors in variables) would otherwise pull R and Ke towards zero and
     #: make the filter over-confident; block means keep the real, slow excitation.
     block_s: float = 0.2
+    #: Time constant of the smoothed current and speed the test signatures are built from.
+    smooth_tau_s: float = 0.05
     #: Starting guess of the parity noise and its estimators' time constants.
     noise_init_v: float = 0.05
     noise_floor_v: float = 0.002
@@ -173,6 +175,7 @@ class DetectorConfig:
             "drift_emf_rel_per_s",
             "drift_offset_v_per_s",
             "block_s",
+            "smooth_tau_s",
             "noise_init_v",
             "noise_floor_v",
             "noise_tau_s",
@@ -289,6 +292,8 @@ class WheelDetector:
         self._clear_block()
 
     def _restart_tests(self) -> None:
+        self._i_smooth = self._w_smooth = 0.0
+        self._i_smooth_n = 0
         self._s_a = 0.0
         self._s_b = 0.0
         self._e_prev: float | None = None
@@ -408,7 +413,6 @@ class WheelDetector:
             if rho > 0.0:
                 infl = (1.0 + rho) / (1.0 - rho) if rho < 0.99 else c.max_inflation
                 noise *= infl if infl < c.max_inflation else c.max_inflation
-        s_var = noise + xpx
         s_test = noise + self._margin2 * xpx
         lim = c.clip_sigma * math.sqrt(s_test)
         e_c = e if -lim < e < lim else (lim if e > 0 else -lim)
@@ -446,10 +450,14 @@ class WheelDetector:
                     e_pc = e_prev if -lim < e_prev < lim else (lim if e_prev > 0 else -lim)
                     self._cov1 += alpha * (e_c * e_pc - self._cov1)
                 self._n_noise += 1
-        # 4. Sequential tests along the two fault signatures.
+        # 4. Sequential tests along the two fault signatures. The signatures use the smoothed
+        # regressors of the *previous* samples: the innovation carries this sample's current and
+        # speed noise (-R n_I - Ke n_w), and a signature built from the same noisy values would
+        # correlate with it and drift the tests upwards where the signal is small (standstill).
+        i_s, w_s = self._i_smooth, self._w_smooth
         if not self._calibrating:
-            g_a = -c.design_ratio_a * r_b * i_a
-            g_b = -c.design_ratio_b * (r_b * i_a + 2.0 * k_b * w)
+            g_a = -c.design_ratio_a * r_b * i_s
+            g_b = -c.design_ratio_b * (r_b * i_s + 2.0 * k_b * w_s)
             allow = c.bias_allowance_sigma * math.sqrt(noise)
             s_a = self._s_a + (g_a * e_c - 0.5 * g_a * g_a - abs(g_a) * allow) / s_test
             s_b = self._s_b + (g_b * e_c - 0.5 * g_b * g_b - abs(g_b) * allow) / s_test
@@ -470,22 +478,19 @@ class WheelDetector:
                     self._place_change(r_b, k_b, noise)
                 if self._placed:
                     self._classify(r_b, k_b)
-        # 1b. Baseline measurement update (not while a test is raised): per sample during the
-        # calibration, on block means afterwards.
-        if self._calibrating:
-            k0 = px0 / s_var
-            k1 = px1 / s_var
-            k2 = px2 / s_var
-            self._theta_r = r_b + k0 * e_c
-            self._theta_k = k_b + k1 * e_c
-            self._theta_c += k2 * e_c
-            p00 -= k0 * px0
-            p01 -= k0 * px1
-            p02 -= k0 * px2
-            p11 -= k1 * px1
-            p12 -= k1 * px2
-            p22 -= k2 * px2
-        elif frozen or stat >= c.gate_fraction or dt > c.max_gap_s:
+        # Smoothed regressors for the next sample's signatures (first order, smooth_tau_s).
+        if self._i_smooth_n == 0 or dt > c.max_gap_s:
+            self._i_smooth, self._w_smooth = i_a, w
+        else:
+            a_s = dt / (c.smooth_tau_s + dt)
+            self._i_smooth += a_s * (i_a - self._i_smooth)
+            self._w_smooth += a_s * (w - self._w_smooth)
+        self._i_smooth_n += 1
+        # 1b. Baseline measurement update (not while a test is raised), on block means, also
+        # during the calibration: per-sample updates would read the sensors' own noise in the
+        # current as excitation (errors in variables), pull R towards zero and shrink its
+        # uncertainty, and the baseline then mispredicts when the operating point moves.
+        if not self._calibrating and (frozen or stat >= c.gate_fraction) or dt > c.max_gap_s:
             if self._b_n:
                 self._clear_block()
         else:
