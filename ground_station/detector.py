@@ -58,6 +58,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 from ground_station.errors import ConfigError
+from protocols.domain import ShortModel
 
 
 class WheelStatus(Enum):
@@ -67,13 +68,6 @@ class WheelStatus(Enum):
     HEALTHY = "healthy"
     SUSPECT = "suspect"  # statistic above suspect_fraction of the threshold
     FAULT = "fault"  # statistic at or above the threshold
-
-
-class ShortModel(Enum):
-    """The paper's two short-circuit models (values as in :class:`protocols.alerts.AlertRecord`)."""
-
-    A = "A"  # R, L scale by (1 - delta)
-    B = "B"  # also Ke, Kt by (1 - delta)^2
 
 
 @dataclass(frozen=True)
@@ -292,6 +286,7 @@ class WheelDetector:
         self._clear_block()
 
     def _restart_tests(self) -> None:
+        self._t_signal = -math.inf
         self._i_smooth = self._w_smooth = 0.0
         self._i_smooth_n = 0
         self._s_a = 0.0
@@ -468,6 +463,8 @@ class WheelDetector:
             self._s_b = s_b
             stat = (s_a if s_a > s_b else s_b) / self._h
             self._history.append((self._t_last, e, i_a, w))
+            if abs(r_b * i_a) > 3.0 * math.sqrt(noise):
+                self._t_signal = self._t_last
             if stat == 0.0:
                 if self._m_n:
                     self._clear_sums()
@@ -697,7 +694,9 @@ class WheelDetector:
             ev_b -= 0.5 * math.log(s_aa)
         ratio_a = d_a
         ratio_b = d_b
-        tau_now = self._t_last - (self._m_t0 or 0.0)
+        # The ramp is read off at the newest sample that carried a short's signal: at a
+        # standstill (no current) nothing is learnt, and extrapolating the growth would not do.
+        tau_now = self._t_signal - (self._m_t0 or 0.0)
         if c.max_ratio_rate > 0.0 and tau_now > 0.0 and self._m_n >= 4:
             # Ramp term of the Laplace evidence: the rate's Gaussian width against its prior.
             occam = 0.5 * math.log(2.0 * math.pi * sigma2) - math.log(2.0 * c.max_ratio_rate)

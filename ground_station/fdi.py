@@ -36,14 +36,16 @@ from dataclasses import dataclass, field
 
 from ground_station.detector import (
     DetectorConfig,
-    ShortModel,
     WheelDetector,
     WheelStatus,
     WheelVerdict,
 )
 from ground_station.errors import ConfigError, WheelError
+from ground_station.estimator import Assessment, EstimatorConfig, MotorEstimator, assess
 from ground_station.lifecycle import AlertLifecycle, AlertSequence, LifecycleConfig
 from protocols.alerts import AlertKind, AlertRecord, AlertState
+from protocols.domain import ShortModel
+from protocols.motor import TABLE_I, NominalMotor
 
 WHEELS = (1, 2, 3, 4)
 
@@ -68,6 +70,11 @@ class FdiConfig:
     """Settings of :class:`RoverFdi` (telemetry seconds)."""
 
     detector: DetectorConfig = field(default_factory=DetectorConfig)
+    #: The nominal motor every wheel is judged against, and its parameter estimator.
+    motor: NominalMotor = TABLE_I
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    #: Consecutive estimator blocks outside the nominal band before that counts as a short.
+    nominal_hold_blocks: int = 5
     short_lifecycle: LifecycleConfig = field(default_factory=LifecycleConfig)
     lost_lifecycle: LifecycleConfig = field(default_factory=_lost_lifecycle)
     corrupt_lifecycle: LifecycleConfig = field(default_factory=_corrupt_lifecycle)
@@ -188,6 +195,12 @@ class _Wheel:
         self.torque_tried = False
         self.model: ShortModel | None = None
         self.ratio: float | None = None
+        self.estimator = MotorEstimator(config.motor, config.estimator)
+        self.assessment: Assessment | None = None
+        self.nominal_run = 0
+        self.last_nominal: Assessment | None = None
+        self.changed = False
+        self.temperature_c: float | None = None
 
 
 class RoverFdi:
@@ -251,22 +264,62 @@ class RoverFdi:
         ws.recent.append((t_s, current_a, speed_rad_s))
         ws.t_last = t_s if ws.t_last is None or t_s > ws.t_last else ws.t_last
         ws.values = (current_a, speed_rad_s, voltage_v)
+        # Against the nominal motor: the parameter estimate, judged at every block. An abrupt
+        # change seen by the sequential test makes the estimator forget its certainty, so it
+        # re-learns the changed motor instead of smearing the step over the wrong parameter.
+        change = verdict.status is WheelStatus.FAULT
+        if change and not ws.changed:
+            ws.estimator.widen()
+            ws.nominal_run = 0
+        ws.changed = change
+        if ws.estimator.update(t_s, current_a, speed_rad_s, voltage_v, verdict.noise_v):
+            ws.assessment = assess(ws.estimator.estimate, self.config.motor,
+                                   self.config.estimator.decide_sigma,
+                                   self.config.detector.max_ratio, self._peer_resistance(ws))
+            ws.nominal_run = ws.nominal_run + 1 if ws.assessment.model is not None else 0
+        nominal = (ws.assessment if ws.nominal_run >= self.config.nominal_hold_blocks
+                   else None)
+        if nominal is not None:
+            ws.last_nominal = nominal
+        elif ws.short.state is None:
+            ws.last_nominal = None
         model, ratio, log_odds, ready = self._model_choice(ws, verdict, t_s)
+        named_by = nominal or ws.last_nominal
+        if named_by is not None:
+            # The estimate outside the band (or, while the alert is open and the estimate has
+            # lost its certainty, e.g. at a standstill, its last such verdict) names the model
+            # and the present delta; it follows a growing short. Until then the change fit's
+            # delta (relative to the motor just before the change) stands.
+            model, ratio, ready = named_by.model, named_by.ratio, True
         ws.model, ws.ratio = model, ratio
         # A suspicion names the model and ratio only once the choice is decisive: the first
         # guess right after onset is often the wrong model (both explain a mean shift).
         named = ready or ws.short.state is AlertState.SUSPECTED
         rec = ws.short.update(
             t_s,
-            verdict.status is WheelStatus.FAULT,
+            change or nominal is not None,
             ready=ready,
             model=None if model is None or not named else model.value,
             ratio=ratio if named else None,
-            detail=lambda: _short_detail(verdict, log_odds, ws.torque_llr),
+            detail=lambda: _short_detail(verdict, log_odds, ws.torque_llr, nominal,
+                                         ws.estimator),
         )
         if rec is not None:
             out.append(rec)
         return out
+
+    def _peer_resistance(self, ws: _Wheel) -> float | None:
+        """Median resistance estimate of the rover's other wheels that are judged healthy and
+        well estimated (they share the ambient), or None with fewer than two."""
+        tol = self.config.motor.tolerance_rel * self.config.motor.resistance_ohm
+        vals = sorted(
+            o.estimator.estimate.resistance_ohm for o in self._wheels.values()
+            if o is not ws and o.assessment is not None and o.assessment.model is None
+            and o.estimator.estimate.resistance_sigma_ohm < tol)
+        if len(vals) < 2:
+            return None
+        mid = len(vals) // 2
+        return vals[mid] if len(vals) % 2 else 0.5 * (vals[mid - 1] + vals[mid])
 
     def _model_choice(
         self, ws: _Wheel, verdict: WheelVerdict, t_s: float
@@ -336,6 +389,16 @@ class RoverFdi:
         mu_b = m.torque_constant_nm_a * (2.0 * delta_b - delta_b * delta_b) * i_faulty
         sigma2 = cfg.torque_sigma_nm * cfg.torque_sigma_nm
         return (total * mu_b - 0.5 * mu_b * mu_b) / sigma2
+
+    def on_temperature(self, t_s: float, wheel: int, temperature_c: float) -> list[AlertRecord]:
+        """The winding temperature of ``wheel`` (degC, e.g. a MotorThermal frame): from now on
+        its resistance is judged at that temperature, heat compensated exactly."""
+        ws = self._wheel(wheel)
+        if not (math.isfinite(t_s) and math.isfinite(temperature_c)):
+            return []
+        ws.temperature_c = temperature_c
+        ws.estimator.set_temperature(temperature_c)
+        return []
 
     def on_tick(self, t_s: float) -> list[AlertRecord]:
         """Advance to telemetry time ``t_s``: silent wheels, corrupt-frame rates."""
@@ -413,9 +476,19 @@ class RoverFdi:
         return RoverSnapshot(self.rover_id, self._t, tuple(wheels), self._rover_corrupt.state)
 
 
-def _short_detail(v: WheelVerdict, log_odds: float, torque_llr: float | None) -> str:
+def _short_detail(v: WheelVerdict, log_odds: float, torque_llr: float | None,
+                  nominal: Assessment | None, estimator: MotorEstimator) -> str:
     torque = "" if torque_llr is None else f" (torque balance {-torque_llr:+.1f})"
-    return (
+    e = estimator.estimate
+    text = (
         f"statistic {v.statistic:.2f}, log-odds A:B {log_odds:+.1f}{torque}, "
-        f"residual {v.residual_v:+.3f} V, noise {v.noise_v:.3f} V"
+        f"residual {v.residual_v:+.3f} V, noise {v.noise_v:.3f} V; "
+        f"R {e.resistance_ohm:.3f}+-{e.resistance_sigma_ohm:.3f} ohm"
+        f"{' at reference temperature' if e.temperature_known else ''}, "
+        f"Ke {e.emf_constant_v_s_rad:.4f}+-{e.emf_sigma_v_s_rad:.4f} V s/rad"
     )
+    if nominal is not None and nominal.ratio_sigma is not None:
+        text += f"; outside the nominal band, delta +-{nominal.ratio_sigma:.3f}"
+        if nominal.ambient_bound and nominal.model is ShortModel.A:
+            text += " (no winding temperature: R judged against the coldest ambient)"
+    return text

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 from ground_station.errors import ConfigError
-from protocols.alerts import AlertKind, AlertRecord, AlertState
+from protocols.alerts import UPDATE_RATIO_STEP, AlertKind, AlertRecord, AlertState
 
 #: Timestamps are float seconds: a hold of 0.2 s from t = 1.0 ends at t = 1.2, not 1.21.
 _EPS_S = 1e-9
@@ -47,6 +47,7 @@ class Event(Enum):
     CONFIRM = "confirm"  # active for the confirm hold, verdict ready
     RELAX = "relax"  # a suspicion inactive for the drop hold
     CLEAR = "clear"  # a confirmed alert inactive for the clear hold
+    UPDATE = "update"  # a confirmed alert whose model or ratio moved (see update_ratio_step)
 
 
 #: The lifecycle: (phase, event) -> (next phase, AlertState emitted).
@@ -55,6 +56,7 @@ TRANSITIONS: dict[tuple[Phase, Event], tuple[Phase, AlertState]] = {
     (Phase.SUSPECTED, Event.CONFIRM): (Phase.CONFIRMED, AlertState.CONFIRMED),
     (Phase.SUSPECTED, Event.RELAX): (Phase.IDLE, AlertState.CLEARED),
     (Phase.CONFIRMED, Event.CLEAR): (Phase.IDLE, AlertState.CLEARED),
+    (Phase.CONFIRMED, Event.UPDATE): (Phase.CONFIRMED, AlertState.UPDATED),
 }
 
 
@@ -69,6 +71,10 @@ class LifecycleConfig:
     rearm_s: float = 2.0
     burst: int = 3
     refill_s: float = 60.0
+    #: A confirmed alert is re-reported when its ratio moves by this much or its model changes,
+    #: at most once per ``update_min_s`` (0 step: never).
+    update_ratio_step: float = UPDATE_RATIO_STEP
+    update_min_s: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("confirm_hold_s", "confirm_max_s", "drop_hold_s", "clear_hold_s",
@@ -132,7 +138,17 @@ class AlertLifecycle:
     def last_record(self) -> AlertRecord | None:
         return self._last_record
 
-    def _event(self, t_s: float, active: bool, ready: bool) -> Event | None:
+    def _moved(self, t_s: float, model: str | None, ratio: float | None) -> bool:
+        c, last = self.config, self._last_record
+        if last is None or c.update_ratio_step <= 0 or t_s - last.t + _EPS_S < c.update_min_s:
+            return False
+        if model is not None and model != last.model:
+            return True
+        return (ratio is not None and (last.ratio is None
+                                       or abs(ratio - last.ratio) >= c.update_ratio_step))
+
+    def _event(self, t_s: float, active: bool, ready: bool,
+               model: str | None = None, ratio: float | None = None) -> Event | None:
         c = self.config
         held = t_s - self._since + _EPS_S
         if self.phase is Phase.IDLE:
@@ -148,6 +164,8 @@ class AlertLifecycle:
             return None
         if not active and held >= c.clear_hold_s:
             return Event.CLEAR
+        if active and self._moved(t_s, model, ratio):
+            return Event.UPDATE
         return None
 
     def update(
@@ -175,7 +193,9 @@ class AlertLifecycle:
         if active is not self._active:
             self._active = active
             self._since = t_s
-        event = self._event(t_s, active, ready)
+        if ratio is not None and not (math.isfinite(ratio) and 0.0 <= ratio < 1.0):
+            ratio = None
+        event = self._event(t_s, active, ready, model, ratio)
         if event is None:
             return None
         phase, state = TRANSITIONS[(self.phase, event)]
@@ -185,8 +205,6 @@ class AlertLifecycle:
             self._since = t_s  # the confirm hold counts from the suspicion
         if state is AlertState.CLEARED:
             self._last_cleared = t_s
-        if ratio is not None and not (math.isfinite(ratio) and 0.0 <= ratio < 1.0):
-            ratio = None
         record = AlertRecord(
             rover=self.rover,
             wheel=self.wheel,

@@ -101,12 +101,15 @@ ESC_CONNECTION_TYPE_CAN = 4
 SEVERITY: dict[tuple[AlertKind, AlertState], Severity] = {
     (AlertKind.SHORT_CIRCUIT, AlertState.SUSPECTED): Severity.WARNING,
     (AlertKind.SHORT_CIRCUIT, AlertState.CONFIRMED): Severity.CRITICAL,
+    (AlertKind.SHORT_CIRCUIT, AlertState.UPDATED): Severity.CRITICAL,
     (AlertKind.SHORT_CIRCUIT, AlertState.CLEARED): Severity.NOTICE,
     (AlertKind.TELEMETRY_LOST, AlertState.SUSPECTED): Severity.WARNING,
     (AlertKind.TELEMETRY_LOST, AlertState.CONFIRMED): Severity.ERROR,
+    (AlertKind.TELEMETRY_LOST, AlertState.UPDATED): Severity.ERROR,
     (AlertKind.TELEMETRY_LOST, AlertState.CLEARED): Severity.NOTICE,
     (AlertKind.TELEMETRY_CORRUPT, AlertState.SUSPECTED): Severity.WARNING,
     (AlertKind.TELEMETRY_CORRUPT, AlertState.CONFIRMED): Severity.ERROR,
+    (AlertKind.TELEMETRY_CORRUPT, AlertState.UPDATED): Severity.ERROR,
     (AlertKind.TELEMETRY_CORRUPT, AlertState.CLEARED): Severity.NOTICE,
 }
 

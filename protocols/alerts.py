@@ -6,7 +6,9 @@ Fields (all always present, in this order):
 ``wheel``   1-4, or ``None`` for the whole rover
 ``kind``    :class:`AlertKind` value: ``short_circuit``, ``telemetry_lost``,
             ``telemetry_corrupt``
-``state``   :class:`AlertState` value: ``suspected``, ``confirmed``, ``cleared``
+``state``   :class:`AlertState` value: ``suspected``, ``confirmed``, ``updated`` (a confirmed
+            alert whose model changed or whose ratio moved by ``UPDATE_RATIO_STEP`` or more
+            since the last record: the alert stays confirmed), ``cleared``
 ``model``   ``"A"``, ``"B"`` or ``None`` (short circuits only, once classified)
 ``ratio``   estimated shorted fraction delta, or ``None``
 ``t``       telemetry timestamp in seconds (the CAN frame's timestamp) of the frame at which
@@ -37,8 +39,12 @@ class AlertKind(Enum):
 class AlertState(Enum):
     SUSPECTED = "suspected"
     CONFIRMED = "confirmed"
+    UPDATED = "updated"  # still confirmed, with a new model or ratio
     CLEARED = "cleared"
 
+
+#: A confirmed short is re-reported (``updated``) when its ratio moves by this much.
+UPDATE_RATIO_STEP = 0.05
 
 FIELDS = ("rover", "wheel", "kind", "state", "model", "ratio", "t", "detail", "seq")
 

@@ -53,7 +53,9 @@ def test_closed_loop_rover(trace, r: int) -> None:  # type: ignore[no-untyped-de
         return
     wheel, model, ratio = case
     assert all(rec.kind is AlertKind.SHORT_CIRCUIT and rec.wheel == wheel for rec in records)
-    assert [rec.state for rec in records] == [AlertState.SUSPECTED, AlertState.CONFIRMED]
+    states = [rec.state for rec in records]
+    assert states[:2] == [AlertState.SUSPECTED, AlertState.CONFIRMED]
+    assert set(states[2:]) <= {AlertState.UPDATED}  # delta re-reported as the estimate moves
     assert ONSET_S <= records[0].t <= ONSET_S + 0.05
     confirmed = records[1]
     assert confirmed.t <= ONSET_S + 1.0

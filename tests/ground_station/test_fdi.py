@@ -48,7 +48,9 @@ def test_short_is_isolated_to_its_wheel_with_model_and_ratio(model: FaultModel) 
     records = _replay(_rover(3, seed=4, model=model), RoverFdi("rv"))
     shorts = [r for r in records if r.kind is AlertKind.SHORT_CIRCUIT]
     assert {r.wheel for r in shorts} == {3}
-    assert [r.state for r in shorts] == [AlertState.SUSPECTED, AlertState.CONFIRMED]
+    states = [r.state for r in shorts]
+    assert states[:2] == [AlertState.SUSPECTED, AlertState.CONFIRMED]
+    assert set(states[2:]) <= {AlertState.UPDATED}  # delta re-reported as the estimate moves
     suspected, confirmed = shorts
     assert 6.0 <= suspected.t <= 6.05
     assert confirmed.t <= 7.0

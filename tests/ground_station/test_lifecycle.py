@@ -37,8 +37,11 @@ def test_table_is_explicit_and_closed() -> None:
     assert TRANSITIONS[(Phase.SUSPECTED, Event.CONFIRM)] == (Phase.CONFIRMED,
                                                              AlertState.CONFIRMED)
     assert TRANSITIONS[(Phase.CONFIRMED, Event.CLEAR)] == (Phase.IDLE, AlertState.CLEARED)
-    # Every transition changes the phase: no self-loops, hence no repeated records.
-    assert all(phase is not nxt for (phase, _), (nxt, _) in TRANSITIONS.items())
+    # Every transition changes the phase but the update of a confirmed alert, which carries a
+    # new model or ratio: no identical record repeats.
+    loops = [(phase, ev) for (phase, ev), (nxt, _) in TRANSITIONS.items() if phase is nxt]
+    assert loops == [(Phase.CONFIRMED, Event.UPDATE)]
+    assert TRANSITIONS[(Phase.CONFIRMED, Event.UPDATE)] == (Phase.CONFIRMED, AlertState.UPDATED)
 
 
 def test_suspected_confirmed_cleared_with_hysteresis_and_frame_times() -> None:

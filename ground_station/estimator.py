@@ -1,0 +1,297 @@
+"""The motor's parameters, estimated continuously with their uncertainty, and judged against
+the nominal motor.
+
+Eq. 2 at telemetry rates (``L/R`` is 25 us, so ``L dI/dt`` is below the noise) is linear in
+the parameters: ``V = R I + Ke w``. :class:`MotorEstimator` runs a Kalman filter over
+``theta = [R_ref, Ke]`` with a random-walk process noise (a slow drift is followed) on block
+means of the samples: block means keep the real, slow excitation of the drive (turns, speed
+changes, stops) and average away the sensors' own noise, which in the regressors would
+otherwise pull the estimates towards zero (errors in variables). With a winding temperature
+``T`` the regressor is ``I (1 + alpha (T - T_ref))`` and ``R_ref`` is the resistance at the
+reference temperature, so heat is compensated exactly; without one, ``R_ref`` is the resistance
+at whatever temperature the winding has.
+
+The filter starts at the nominal motor with a prior as wide as the healthy band, so before the
+rover moves (no excitation) the estimate says nothing, and at one operating point only the
+combination ``R I + Ke w`` is learnt: the covariance says so, and :func:`assess` then decides
+nothing. L is not estimated: at 10-1000 Hz telemetry its term is a few millivolts at most.
+
+:func:`assess` compares an estimate with the nominal band (:class:`protocols.motor.NominalMotor`):
+
+* Model B lowers Ke by ``(2 delta - delta^2)``; Ke does not depend on temperature, so a Ke
+  confidently below ``Ke0 (1 - tolerance)`` is a Model B short with
+  ``delta = 1 - sqrt(Ke / Ke0)``.
+* A short lowers R; heat raises it (+0.39 %/K for copper). A falling R is never heat, so only
+  the low side of the band matters: with a temperature reading the band is the manufacturing
+  tolerance around ``R0``; without one, its low end is the coldest winding the motor file's
+  ambient range allows, and a verdict that rests on that bound says so. An R confidently below
+  it, with Ke in its band, is a Model A short, ``delta = 1 - R / R0(T)``.
+
+Pure: no I/O; time is the telemetry's.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ground_station.errors import ConfigError
+from protocols.domain import ShortModel
+from protocols.motor import TABLE_I, NominalMotor
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Settings of :class:`MotorEstimator` (telemetry seconds)."""
+
+    #: Length of the block means the filter learns from.
+    block_s: float = 0.1
+    block_min_samples: int = 3
+    #: Random-walk rates of the parameters, relative to nominal per sqrt(s): a short growing at
+    #: 0.1 %/s is followed with a lag of a few tenths of a percent.
+    resistance_walk_rel: float = 0.003
+    emf_walk_rel: float = 0.002
+    #: Prior standard deviations relative to nominal (the healthy band is about +-2 sigma).
+    prior_resistance_rel: float = 0.3
+    prior_emf_rel: float = 0.15
+    #: Sigmas by which an estimate must lie outside the band to count as a short.
+    decide_sigma: float = 4.0
+    #: A block is used only where a regressor's mean stands this many noise sigmas clear.
+    excitation_sigma: float = 5.0
+    #: Fraction of the per-sample parity variance a block mean keeps (model error).
+    model_error_fraction: float = 0.02
+    #: Smallest per-sample parity noise assumed (V), should the caller pass none.
+    noise_floor_v: float = 0.005
+
+    def __post_init__(self) -> None:
+        for name in ("block_s", "resistance_walk_rel", "emf_walk_rel", "prior_resistance_rel",
+                     "prior_emf_rel", "decide_sigma", "noise_floor_v", "model_error_fraction",
+                     "excitation_sigma"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value <= 0:
+                raise ConfigError(f"{name} must be a positive finite number, got {value!r}")
+        if self.block_min_samples < 1:
+            raise ConfigError("block_min_samples must be >= 1")
+
+
+@dataclass(frozen=True, slots=True)
+class ParameterEstimate:
+    """R (at the reference temperature when ``temperature_known``) and Ke with 1-sigma and
+    their correlation, as of telemetry time ``t_s``; ``blocks`` is how many block means fed it."""
+
+    t_s: float
+    resistance_ohm: float
+    emf_constant_v_s_rad: float
+    resistance_sigma_ohm: float
+    emf_sigma_v_s_rad: float
+    correlation: float
+    temperature_known: bool
+    blocks: int
+
+
+@dataclass(frozen=True, slots=True)
+class Assessment:
+    """What the estimate says against the nominal motor.
+
+    ``model`` is None while the motor is within its band or the estimate cannot tell;
+    ``ratio`` / ``ratio_sigma`` the shorted fraction and its 1-sigma (tolerance included);
+    ``z_resistance`` / ``z_emf``: how many sigmas the estimate lies below the band's low end
+    (positive means below); ``ambient_bound``: the resistance verdict rests on the ambient
+    range of the motor file (no temperature reading).
+    """
+
+    model: ShortModel | None
+    ratio: float | None
+    ratio_sigma: float | None
+    z_resistance: float
+    z_emf: float
+    ambient_bound: bool
+
+
+class MotorEstimator:
+    """Kalman filter over ``[R_ref, Ke]`` of one motor, fed one telemetry sample at a time."""
+
+    def __init__(self, motor: NominalMotor = TABLE_I, config: EstimatorConfig | None = None
+                 ) -> None:
+        self.motor = motor
+        self.config = config or EstimatorConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the prior (the nominal motor, as wide as its band)."""
+        c, m = self.config, self.motor
+        self._r = m.resistance_ohm
+        self._k = m.emf_constant_v_s_rad
+        self._cap_r = (c.prior_resistance_rel * m.resistance_ohm) ** 2
+        self._cap_k = (c.prior_emf_rel * m.emf_constant_v_s_rad) ** 2
+        self._prr, self._pkk, self._prk = self._cap_r, self._cap_k, 0.0
+        self._t_last: float | None = None
+        self._blocks = 0
+        self._temperature_c: float | None = None
+        self._var_i = self._var_w = 0.0  # per-sample sensor noise of I and w (running)
+        self._noise_blocks = 0
+        self._clear_block()
+
+    def _clear_block(self) -> None:
+        self._n = 0
+        self._t0 = 0.0
+        self._si = self._sw = self._sv = 0.0
+        self._di = self._dw = 0.0  # sums of squared first differences (sensor noise)
+        self._prev: tuple[float, float] | None = None
+
+    def set_temperature(self, temperature_c: float | None) -> None:
+        """The winding temperature (degC) from now on, or None when unknown."""
+        if temperature_c is not None and not math.isfinite(temperature_c):
+            return
+        if (temperature_c is None) != (self._temperature_c is None):
+            # R_ref changes meaning: the resistance learnt so far is at another temperature.
+            self._prr = self._cap_r
+            self._prk = 0.0
+        self._temperature_c = temperature_c
+
+    def widen(self) -> None:
+        """Forget the parameters' certainty (after an abrupt change): re-learn from here.
+
+        The block under way is dropped too: a mean over samples from both sides of the change
+        fits neither motor and, weighted by the wide uncertainty, would throw the estimate far
+        off along the direction the drive does not excite.
+        """
+        self._prr, self._pkk, self._prk = self._cap_r, self._cap_k, 0.0
+        self._clear_block()
+
+    def update(self, t_s: float, current_a: float, speed_rad_s: float, voltage_v: float,
+               noise_v: float | None = None) -> bool:
+        """Add one sample; returns True when it completed a block and the estimate moved.
+
+        ``noise_v`` is the parity's per-sample noise (e.g. the detector's online estimate).
+        """
+        if not (math.isfinite(t_s) and math.isfinite(current_a) and math.isfinite(speed_rad_s)
+                and math.isfinite(voltage_v)):
+            return False
+        c = self.config
+        if self._n == 0:
+            self._t0 = t_s
+        self._n += 1
+        self._si += current_a
+        self._sw += speed_rad_s
+        self._sv += voltage_v
+        if self._prev is not None:
+            self._di += (current_a - self._prev[0]) ** 2
+            self._dw += (speed_rad_s - self._prev[1]) ** 2
+        self._prev = (current_a, speed_rad_s)
+        if t_s - self._t0 < c.block_s - 1e-9 or self._n < c.block_min_samples:
+            return False
+        n = self._n
+        i_m, w_m, v_m = self._si / n, self._sw / n, self._sv / n
+        # Noise variances of the block means of I and w, from first differences (a smooth
+        # signal barely moves from one sample to the next; white noise doubles its variance).
+        # A transient inside a block (a step of current) also moves the differences: each
+        # block's reading may raise the running level by at most a factor, so a transient
+        # cannot pose as noise (and over-correct below).
+        if n > 1:
+            blk_i = self._di / (2.0 * (n - 1))
+            blk_w = self._dw / (2.0 * (n - 1))
+            if self._noise_blocks == 0:
+                self._var_i, self._var_w = blk_i, blk_w
+            else:
+                a = 1.0 / min(self._noise_blocks + 1, 50)
+                self._var_i += a * (min(blk_i, 4.0 * self._var_i) - self._var_i)
+                self._var_w += a * (min(blk_w, 4.0 * self._var_w) - self._var_w)
+            self._noise_blocks += 1
+        var_i = self._var_i / n
+        var_w = self._var_w / n
+        self._clear_block()
+        self._predict(t_s)
+        # Errors in variables: a block whose regressors are mostly sensor noise (standstill)
+        # would only pull the estimates towards zero; it carries no information. Skip it.
+        z2 = c.excitation_sigma * c.excitation_sigma
+        if i_m * i_m < z2 * var_i and w_m * w_m < z2 * var_w:
+            return False
+        sigma_v = max(noise_v if noise_v is not None and math.isfinite(noise_v) else 0.0,
+                      c.noise_floor_v)
+        f = 1.0 if self._temperature_c is None else self.motor.resistance_factor(
+            self._temperature_c)
+        x0, x1 = i_m * f, w_m
+        e = v_m - self._r * x0 - self._k * x1
+        px0 = self._prr * x0 + self._prk * x1
+        px1 = self._prk * x0 + self._pkk * x1
+        # A block mean also carries what the quasi-static relation misses (transients,
+        # quantisation), which does not average away: a part of the per-sample variance is
+        # kept whatever the block length (with 1/n alone the filter was over-confident).
+        s = sigma_v * sigma_v * (1.0 / n + self.config.model_error_fraction) + x0 * px0 + x1 * px1
+        k0, k1 = px0 / s, px1 / s
+        # No bias compensation from the differences' variance: in a closed loop the current
+        # and speed move from sample to sample for real (speed loop, rough ground), and taking
+        # that for noise over-corrected the estimates wildly. The excitation gate above keeps
+        # the blocks where errors in variables would matter out instead.
+        self._r += k0 * e
+        self._k += k1 * e
+        self._prr -= k0 * px0
+        self._prk -= k0 * px1
+        self._pkk -= k1 * px1
+        self._blocks += 1
+        return True
+
+    def _predict(self, t_s: float) -> None:
+        c, m = self.config, self.motor
+        if self._t_last is not None and t_s > self._t_last:
+            dt = t_s - self._t_last
+            self._prr += (c.resistance_walk_rel * m.resistance_ohm) ** 2 * dt
+            self._pkk += (c.emf_walk_rel * m.emf_constant_v_s_rad) ** 2 * dt
+            # Never more uncertain than the prior (a long standstill).
+            if self._prr > self._cap_r:
+                self._prk *= math.sqrt(self._cap_r / self._prr)
+                self._prr = self._cap_r
+            if self._pkk > self._cap_k:
+                self._prk *= math.sqrt(self._cap_k / self._pkk)
+                self._pkk = self._cap_k
+        if self._t_last is None or t_s > self._t_last:
+            self._t_last = t_s
+
+    @property
+    def estimate(self) -> ParameterEstimate:
+        sr = math.sqrt(max(self._prr, 0.0))
+        sk = math.sqrt(max(self._pkk, 0.0))
+        corr = self._prk / (sr * sk) if sr > 0 and sk > 0 else 0.0
+        return ParameterEstimate(
+            t_s=self._t_last if self._t_last is not None else math.nan,
+            resistance_ohm=self._r, emf_constant_v_s_rad=self._k,
+            resistance_sigma_ohm=sr, emf_sigma_v_s_rad=sk, correlation=corr,
+            temperature_known=self._temperature_c is not None, blocks=self._blocks)
+
+
+def assess(est: ParameterEstimate, motor: NominalMotor = TABLE_I,
+           decide_sigma: float = 4.0, max_ratio: float = 0.95,
+           peer_resistance_ohm: float | None = None) -> Assessment:
+    """Judge ``est`` against the nominal band of ``motor``; see the module docstring.
+
+    ``peer_resistance_ohm``: the healthy resistance of the same rover's other motors (they
+    share the ambient), used as the reference of a Model A delta when no temperature is known.
+    """
+    tol = motor.tolerance_rel
+    k0 = motor.emf_constant_v_s_rad
+    k_lo = k0 * (1.0 - tol)
+    if est.temperature_known:
+        r_ref = motor.resistance_ohm
+        r_lo = r_ref * (1.0 - tol)
+    else:
+        # The winding's temperature is unknown: the other motors of the rover are the best
+        # reference of a healthy R now, else the nominal R at the reference temperature.
+        r_ref = peer_resistance_ohm if peer_resistance_ohm else motor.resistance_ohm
+        r_lo = motor.resistance_band_ohm()[0]
+    sk = max(est.emf_sigma_v_s_rad, 1e-12)
+    sr = max(est.resistance_sigma_ohm, 1e-12)
+    z_k = (k_lo - est.emf_constant_v_s_rad) / sk
+    z_r = (r_lo - est.resistance_ohm) / sr
+    ambient = not est.temperature_known
+    if z_k >= decide_sigma:
+        ratio = 1.0 - math.sqrt(max(est.emf_constant_v_s_rad, 0.0) / k0)
+        # d delta / d Ke = -1 / (2 sqrt(Ke Ke0)); the tolerance adds about tol / 2 in delta.
+        s_d = math.hypot(sk / (2.0 * math.sqrt(max(est.emf_constant_v_s_rad * k0, 1e-12))),
+                         0.5 * tol)
+        return Assessment(ShortModel.B, min(max(ratio, 0.0), max_ratio), s_d, z_r, z_k, False)
+    if z_r >= decide_sigma and z_k <= -2.0:  # R below its band, Ke confidently in it
+        ratio = 1.0 - est.resistance_ohm / r_ref
+        s_d = math.hypot(sr / r_ref, tol)
+        return Assessment(ShortModel.A, min(max(ratio, 0.0), max_ratio), s_d, z_r, z_k, ambient)
+    return Assessment(None, None, None, z_r, z_k, ambient)
