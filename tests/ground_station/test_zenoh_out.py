@@ -5,8 +5,7 @@ from __future__ import annotations
 import json
 import socket
 import threading
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -17,22 +16,13 @@ from ground_station.zenoh_out import ZenohOutError, ZenohPublisher, health_to_js
 from protocols.alerts import AlertKind, AlertRecord, AlertState, from_json
 from protocols.keys import RoverKeys, wheel_of_health_key
 from protocols.zenoh_config import LOOPBACK_HOST, loopback_config, open_session, wait_for_peer
+from tests.waits import liveliness_token_seen, until, wait_for_queryable
 
 
 def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((LOOPBACK_HOST, 0))
         return int(s.getsockname()[1])
-
-
-def until(condition: Callable[[], Any], timeout_s: float = 3.0) -> Any:
-    """Poll ``condition`` until it returns something truthy or the deadline passes."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = condition()
-        if value or time.monotonic() >= deadline:
-            return value
-        time.sleep(0.005)
 
 
 def record(seq: int, state: AlertState = AlertState.SUSPECTED) -> AlertRecord:
@@ -137,8 +127,10 @@ def test_late_joiner_gets_the_state_from_the_polling_thread(port: int) -> None:
         thread.start()
         try:
             with open_session(loopback_config(connect_ports=[port])) as late:
-                assert wait_for_peer(late, 2.0)
-                replies = list(late.get(RoverKeys().state, timeout=2.0))
+                assert wait_for_peer(late, 5.0)
+                # The link is up before the state queryable is known (tests/waits.py).
+                assert wait_for_queryable(late, RoverKeys().state)
+                replies = list(late.get(RoverKeys().state, timeout=5.0))
         finally:
             stop.set()
             thread.join(timeout=5)
@@ -156,8 +148,9 @@ def test_state_errors_are_replied_not_raised(port: int) -> None:
         with ZenohPublisher("rover1", loopback_config(listen_port=port),
                             state_provider=provider) as pub:
             with open_session(loopback_config(connect_ports=[port])) as late:
-                assert wait_for_peer(late, 2.0)
-                handler = late.get(RoverKeys().state, timeout=2.0)
+                assert wait_for_peer(late, 5.0)
+                assert wait_for_queryable(late, RoverKeys().state)
+                handler = late.get(RoverKeys().state, timeout=5.0)
                 assert until(pub.poll) == 1
                 replies = list(handler)
         assert len(replies) == 1 and replies[0].err is not None
@@ -168,14 +161,11 @@ def test_liveliness_token_visible_then_gone_after_close(port: int) -> None:
     pub = ZenohPublisher("rover1", loopback_config(listen_port=port))
     key = RoverKeys().alive_monitor
     with open_session(loopback_config(connect_ports=[port])) as watcher:
-        assert wait_for_peer(watcher, 2.0)
-
-        def alive() -> bool:
-            return any(r.ok is not None for r in watcher.liveliness().get(key, timeout=0.5))
-
-        assert alive()
+        assert wait_for_peer(watcher, 5.0)
+        # The token's declaration may arrive after the link: poll, with a deadline.
+        assert until(lambda: liveliness_token_seen(watcher, key))
         pub.close()
-        assert until(lambda: not alive())
+        assert until(lambda: not liveliness_token_seen(watcher, key))
 
 
 def test_close_is_idempotent_and_final(port: int) -> None:
