@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import can
@@ -76,11 +75,16 @@ def test_cli_writes_json_lines_and_summary(tmp_path: Path, frames: list[OutFrame
     assert f"{len(frames)} frames" in summary and "wheel 2 short circuit CONFIRMED" in summary
 
 
+GARBAGE_LINE = bytes([0xDE, 0xAD, 0xBE, 0xEF, 0x00, 0xFF, 0x7F, 0x80]) + b" (123.4) can0 xyz#zz"
+
+
 def test_garbage_in_a_log_is_reported_and_the_frames_around_it_kept(
         tmp_path: Path, frames: list[OutFrame], capsys: pytest.CaptureFixture[str]) -> None:
     log = _write(tmp_path / "run.log", frames)
     lines = log.read_bytes().splitlines(keepends=True)
-    lines[100] = os.urandom(30) + b"\n"
+    # Fixed bytes (random ones contain b"\n" about 11 % of the time): high bytes, a NUL, no
+    # line break, not a frame.
+    lines[100] = GARBAGE_LINE + b"\n"
     log.write_bytes(b"".join(lines))
     result = replay(log)
     assert result.pipeline.counts.frames == len(frames) - 1

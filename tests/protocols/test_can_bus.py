@@ -8,6 +8,7 @@ import socket
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import can
@@ -31,8 +32,19 @@ from protocols.bus import (
 from protocols.checker import FrameChecker, Verdict
 from protocols.telemetry import encode_motor_telemetry
 
-# A port of its own per test process, on the default group, so parallel runs do not mix.
-PORT = 47000 + os.getpid() % 2000
+
+def _free_udp6_port() -> int:
+    """A UDP port nothing on this machine is bound to now (the kernel's choice)."""
+    with socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as s:
+        s.bind(("::1", 0))
+        return int(s.getsockname()[1])
+
+
+# A port of its own per test process, on the default group, so parallel runs do not mix (a
+# fixed or pid-derived number could be some other program's port).
+PORT = _free_udp6_port()
+#: how long the capture test reads packets after the last frame was sent (s)
+CAPTURE_WINDOW_S = 1.0
 RECV_TIMEOUT_S = 2.0
 
 
@@ -203,7 +215,7 @@ def test_a_garbage_datagram_does_not_kill_recv_safe() -> None:
         # ... then that recv_safe counts it and goes on.
         stats = ReceiveStats()
         raw.sendto(b"\x93\x01\x02\x03", (DEFAULT_CHANNEL, PORT))  # msgpack, but not a frame
-        raw.sendto(os.urandom(40), (DEFAULT_CHANNEL, PORT))
+        raw.sendto(bytes(range(0xC1, 0xE9)), (DEFAULT_CHANNEL, PORT))  # 40 fixed bytes
         bus.send(frame_message(0x203, data))
         for _ in range(100):
             message = recv_safe(bus, RECV_TIMEOUT_S, stats)
@@ -291,8 +303,8 @@ def test_socketcan_vcan0() -> None:
     not sys.platform.startswith("linux") or os.geteuid() != 0, reason="packet capture needs root"
 )
 def test_default_bus_frames_appear_on_no_network_device() -> None:
-    marker = os.urandom(7)
-    control = os.urandom(16)
+    marker = b"rhil\x5a\xa5\x01"  # fixed, unlikely in anyone else's packet
+    control = b"rover-hil control probe"
     eth_p_all = 0x0003
     with socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.htons(eth_p_all)) as capture:
         capture.settimeout(0.2)
@@ -303,12 +315,15 @@ def test_default_bus_frames_appear_on_no_network_device() -> None:
             for _ in range(5):
                 bus.send(frame_message(0x201, marker + b"\x00"))
             recv_until(bus, 0x201, marker + b"\x00")
+        # Everything sent is queued in the capture socket by now; read it within a deadline
+        # (the machine's own traffic could otherwise keep a read-until-quiet loop going).
         seen: list[tuple[str, bytes]] = []
-        while True:
+        deadline = time.monotonic() + CAPTURE_WINDOW_S
+        while time.monotonic() < deadline:
             try:
                 packet, address = capture.recvfrom(65535)
             except TimeoutError:
-                break
+                continue
             seen.append((address[0], packet))
     assert any(control in packet for _, packet in seen), "capture saw nothing"
     leaked = [device for device, packet in seen if marker in packet and device != "lo"]
