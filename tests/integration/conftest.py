@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import select
 import signal
 import socket
 import subprocess
@@ -56,6 +57,7 @@ class Processes:
 
     def __init__(self) -> None:
         self.procs: list[subprocess.Popen[str]] = []
+        self._stderr_read: dict[int, bytes] = {}
 
     def start(self, *args: str) -> subprocess.Popen[str]:
         p = subprocess.Popen(rover_hil(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -63,12 +65,36 @@ class Processes:
         self.procs.append(p)
         return p
 
+    def wait_for_stderr(self, p: subprocess.Popen[str], text: str, timeout_s: float) -> bool:
+        """Read ``p``'s stderr until ``text`` appears (True), it ends or ``timeout_s`` passes.
+
+        What was read is kept: :meth:`stop` returns the whole stderr all the same.
+        """
+        assert p.stderr is not None
+        fd = p.stderr.fileno()
+        seen = self._stderr_read.get(p.pid, b"")
+        deadline = time.monotonic() + timeout_s
+        while text.encode() not in seen:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return False
+            readable, _, _ = select.select([fd], [], [], remaining)
+            if not readable:
+                continue
+            chunk = os.read(fd, 65536)  # the raw pipe, as communicate() reads it
+            if not chunk:
+                return False
+            seen += chunk
+            self._stderr_read[p.pid] = seen
+        return True
+
     def stop(self, p: subprocess.Popen[str], sig: int = signal.SIGINT,
              timeout: float = 15.0) -> tuple[int, str, str]:
         if p.poll() is None:
             p.send_signal(sig)
         out, err = p.communicate(timeout=timeout)
-        return p.returncode, out, err
+        early = self._stderr_read.pop(p.pid, b"").decode(errors="replace")
+        return p.returncode, out, early + err
 
     def close(self) -> None:
         for p in self.procs:

@@ -19,6 +19,7 @@ pytestmark = pytest.mark.integration
 DBC = Path(__file__).resolve().parents[2] / "protocols" / "rover_hil.dbc"
 
 
+@pytest.mark.slow
 def test_demo_exits_0_and_names_the_wheel(ports: Ports) -> None:
     done = run_cli("demo", "--no-view", "--wheel", "3", "--model", "A", "--ratio", "0.2",
                    "--inject-at", "4", "--mavlink-port", str(ports.mavlink),
@@ -57,6 +58,7 @@ def _independent_decode(line: str) -> tuple[float, int, int, float, float, float
             voltage * 0.001, crc)
 
 
+@pytest.mark.slow
 def test_can_logger_and_cantools_read_the_emulator(tmp_path: Path, ports: Ports,
                                                    procs: Processes) -> None:
     log = tmp_path / "bus.log"

@@ -16,6 +16,7 @@ from tests.integration.conftest import Ports, Processes, run_cli, wait_for, wait
 pytestmark = pytest.mark.integration
 
 
+@pytest.mark.slow
 def test_inject_clear_status_against_a_running_emulator(ports: Ports, procs: Processes) -> None:
     emu = procs.start("emulate", *ports.bus_args(), "--zenoh-port", str(ports.emulator_zenoh),
                       "--quiet")
@@ -58,6 +59,7 @@ def _frames_sent(ports: Ports) -> int:
     return min(int(n) for n in json.loads(done.stdout)["status"]["frames_sent"].values())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("suffix", [".log", ".asc", ".blf", ".csv", ".mf4"])
 def test_log_is_complete_and_readable_after_sigterm(tmp_path: Path, ports: Ports,
                                                     procs: Processes, suffix: str) -> None:
@@ -80,10 +82,9 @@ def test_log_is_complete_and_readable_after_sigterm(tmp_path: Path, ports: Ports
     assert len(wheel2) >= 100
 
 
-def test_mavlink_inject_failure_when_enabled(ports: Ports, procs: Processes) -> None:
-    import os
-
-    os.environ.setdefault("MAVLINK20", "1")
+def test_mavlink_inject_failure_when_enabled(ports: Ports, procs: Processes,
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("MAVLINK20", "1")  # for this test only, not for the ones after it
     from pymavlink import mavutil
 
     from tests.integration.conftest import free_udp_port
@@ -109,6 +110,7 @@ def test_mavlink_inject_failure_when_enabled(ports: Ports, procs: Processes) -> 
     assert rc == 0, err
 
 
+@pytest.mark.slow
 def test_monitor_counts_bad_frames_and_never_dies(tmp_path: Path, ports: Ports,
                                                   procs: Processes) -> None:
     import socket
@@ -122,7 +124,8 @@ def test_monitor_counts_bad_frames_and_never_dies(tmp_path: Path, ports: Ports,
                       "--alerts", str(alerts))
     bus = open_bus(BusConfig(bus_kwargs=(("port", ports.bus), ("hop_limit", 0))))
     try:
-        time.sleep(2.0)  # the monitor's socket is up (nothing to poll for: it only listens)
+        # Its first status line comes once its bus is open: frames sent from now are heard.
+        assert procs.wait_for_stderr(mon, "monitor: ", 60.0), "the monitor never started"
         good = encode_motor_telemetry(1, 0.4, 10.0, 5.0, 0)
         bad_crc = good[:7] + bytes([good[7] ^ 0xFF])
         raw = socket.socket(socket.AF_INET6, socket.SOCK_DGRAM)

@@ -1,174 +1,121 @@
-"""Emulator + monitor + a MAVLink receiver + a zenoh subscriber, all real, all on loopback.
+"""Nothing leaves the machine: the end-to-end scenario in a network namespace of its own.
 
-One scenario, in order: healthy driving; a short injected from the command line is alerted on
-both channels naming the right wheel; the emulator is SIGKILLed and the monitor says
-``telemetry_lost`` (never ``short_circuit``); a restarted emulator clears it; the monitor's
-recording replayed offline gives the same short-circuit alerts; and no network interface
-other than loopback sent more than a handful of packets meanwhile.
+``scenario_end_to_end.py`` (emulator, monitor, MAVLink receiver, zenoh subscriber, replay) runs
+as a pytest run of its own inside :class:`~tests.integration.netns.PrivateNetns`, where the
+only processes are the scenario's and every packet they send anywhere but loopback goes out
+of one counted veth. So the count is the scenario's own traffic, whatever else the machine
+does meanwhile, and it must be 0. The two canary tests show that the count is real: loopback
+sends count 0, and one datagram of each kind this project must never send (unicast off the
+machine, multicast with TTL/hop limit 1 as python-can's and zenoh's defaults would) counts.
+
+Without root (or without ``ip``) the scenario still runs, outside a namespace, and the count
+is skipped with the reason.
 """
 
 from __future__ import annotations
 
-import json
-import signal
-import socket
-import threading
-import time
+import subprocess
+import sys
+import textwrap
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import pytest
 
-from protocols.alerts import AlertKind, AlertRecord, AlertState, from_json
-from protocols.keys import RoverKeys
-from protocols.zenoh_config import loopback_config, open_session, wait_for_peer
-from tests.integration.conftest import Ports, Processes, run_cli, wait_for, wait_status
+from tests.integration.netns import NetnsUnavailable, PrivateNetns
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration]
 
-
-def _tx_packets() -> dict[str, int]:
-    """Transmit packet counters of every interface, from /proc/net/dev."""
-    counts: dict[str, int] = {}
-    with open("/proc/net/dev") as fh:
-        for line in fh.readlines()[2:]:
-            name, rest = line.split(":", 1)
-            fields = rest.split()
-            counts[name.strip()] = int(fields[9])
-    return counts
+ROOT = Path(__file__).resolve().parents[2]
+SCENARIO = Path(__file__).with_name("scenario_end_to_end.py")
+SCENARIO_TIMEOUT_S = 300.0
 
 
-class MavlinkListener:
-    """A ground-station stand-in: STATUSTEXT and HEARTBEAT from UDP on 127.0.0.1."""
-
-    def __init__(self, port: int) -> None:
-        from pymavlink.dialects.v20 import common as mavlink2
-
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", port))
-        self.sock.settimeout(0.1)
-        self.mav = mavlink2.MAVLink(None)
-        self.mav.robust_parsing = True
-        self.texts: list[tuple[int, str]] = []
-        self.heartbeats: list[Any] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data = self.sock.recv(65535)
-            except (TimeoutError, OSError):
-                continue
-            for msg in self.mav.parse_buffer(data) or []:
-                if msg.get_type() == "STATUSTEXT":
-                    self.texts.append((int(msg.severity), str(msg.text)))
-                elif msg.get_type() == "HEARTBEAT":
-                    self.heartbeats.append(msg)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(2)
-        self.sock.close()
+def _run_scenario(prefix: list[str], tmp_path: Path) -> subprocess.CompletedProcess[str]:
+    argv = [*prefix, sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+            "-o", "addopts=", "--basetemp", str(tmp_path / "scenario"), str(SCENARIO)]
+    return subprocess.run(argv, capture_output=True, text=True, cwd=ROOT,
+                          timeout=SCENARIO_TIMEOUT_S)
 
 
-def _records(path: Path) -> list[AlertRecord]:
-    if not path.exists():
-        return []
-    return [from_json(line) for line in path.read_text().splitlines() if line.strip()]
-
-
-def _short(records: list[AlertRecord]) -> list[AlertRecord]:
-    return [r for r in records if r.kind is AlertKind.SHORT_CIRCUIT]
-
-
-def test_end_to_end_on_loopback(tmp_path: Path, ports: Ports, procs: Processes) -> None:
-    tx_before = _tx_packets()
-    keys = RoverKeys("rover1")
-    mav = MavlinkListener(ports.mavlink)
-    zenoh_alerts: list[AlertRecord] = []
-    session = open_session(loopback_config(connect_ports=[ports.monitor_zenoh]))
-    alerts_file = tmp_path / "alerts.jsonl"
-    recording = tmp_path / "monitor.log"
+@pytest.mark.slow
+def test_end_to_end_on_loopback(tmp_path: Path) -> None:
     try:
-        emu = procs.start("emulate", *ports.bus_args(), "--zenoh-port",
-                          str(ports.emulator_zenoh), "--quiet", "--seed", "3")
-        mon = procs.start("monitor", *ports.bus_args(), "--zenoh-port", str(ports.monitor_zenoh),
-                          "--mavlink", f"udpout:127.0.0.1:{ports.mavlink}",
-                          "--alerts", str(alerts_file), "--log", str(recording), "--quiet")
-        sub = session.declare_subscriber(
-            keys.alert, lambda s: zenoh_alerts.append(from_json(bytes(s.payload.to_bytes()))))
-        assert wait_for_peer(session, 20.0), "monitor's zenoh endpoint never came up"
-        assert wait_status(ports), "emulator never answered"
-        assert wait_for(lambda: len(mav.heartbeats) >= 2, 20.0), "no MAVLink heartbeat"
-        hb = mav.heartbeats[-1]
-        assert hb.type == 10 and hb.get_srcComponent() == 1  # ground rover, component 1
+        with PrivateNetns() as ns:
+            before = ns.off_loopback_packets()
+            done = _run_scenario(ns.prefix(), tmp_path)
+            sent_off_loopback = ns.off_loopback_packets() - before
+    except NetnsUnavailable as exc:
+        reason = str(exc)
+    else:
+        assert done.returncode == 0, done.stdout + done.stderr
+        assert sent_off_loopback == 0, f"{sent_off_loopback} packets left loopback"
+        return
+    done = _run_scenario([], tmp_path)
+    assert done.returncode == 0, done.stdout + done.stderr
+    pytest.skip(f"the scenario passed; its off-loopback traffic was not counted: {reason}")
 
-        # Healthy driving past the detector's calibration: no alert at all.
-        time.sleep(6.0)
-        assert _short(_records(alerts_file)) == []
 
-        done = run_cli("inject", "--zenoh-port", str(ports.emulator_zenoh), "--wheel", "2",
-                       "--model", "B", "--ratio", "0.3")
-        assert done.returncode == 0, done.stderr
+# --------------------------------------------------------------------------------------------
+# The count is real
 
-        def confirmed(records: list[AlertRecord]) -> list[AlertRecord]:
-            return [r for r in _short(records) if r.state is AlertState.CONFIRMED]
+_SEND = textwrap.dedent("""
+    import socket, sys
+    kind = sys.argv[1]
+    if kind == "udp4-loopback":
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.sendto(b"probe", ("127.0.0.1", 9))
+    elif kind == "udp6-loopback":
+        s = socket.socket(socket.AF_INET6, socket.SOCK_DGRAM)
+        s.sendto(b"probe", ("::1", 9))
+    elif kind == "mcast6-interface-local-hop0":  # the project's CAN bus settings
+        s = socket.socket(socket.AF_INET6, socket.SOCK_DGRAM)
+        s.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS, 0)
+        s.sendto(b"probe", ("ff11::726f:7665:7268:696c", 9))
+    elif kind == "udp4-off-machine":
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.sendto(b"probe", ("198.51.100.7", 9))
+    elif kind == "mcast6-hop1":  # python-can udp_multicast's default hop limit
+        s = socket.socket(socket.AF_INET6, socket.SOCK_DGRAM)
+        s.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS, 1)
+        s.sendto(b"probe", ("ff15:7079:7468:6f6e:6465:6d6f:6d63:6173", 9))
+    elif kind == "mcast4-ttl1":  # zenoh's default multicast scouting
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
+        s.sendto(b"probe", ("224.0.0.224", 7446))
+    else:
+        raise SystemExit("unknown probe " + kind)
+""")
 
-        assert wait_for(lambda: confirmed(zenoh_alerts) != [], 10.0), "no zenoh alert"
-        assert wait_for(lambda: any(sev == 2 and "W2" in t for sev, t in mav.texts), 5.0), \
-            f"no CRITICAL STATUSTEXT naming W2: {mav.texts}"
-        alert = confirmed(zenoh_alerts)[0]
-        assert alert.wheel == 2 and alert.model == "B"
-        assert alert.ratio is not None and abs(alert.ratio - 0.3) < 0.1
-        assert {r.wheel for r in _short(zenoh_alerts)} == {2}
 
-        # The emulator dies: telemetry_lost on every wheel, and no new short anywhere.
-        shorts_before_kill = len(_short(_records(alerts_file)))
-        emu.send_signal(signal.SIGKILL)
-        emu.wait(10)
-
-        def lost_confirmed() -> set[int | None]:
-            return {r.wheel for r in _records(alerts_file)
-                    if r.kind is AlertKind.TELEMETRY_LOST and r.state is AlertState.CONFIRMED}
-
-        assert wait_for(lambda: lost_confirmed() == {1, 2, 3, 4}, 10.0), _records(alerts_file)
-        assert len(_short(_records(alerts_file))) == shorts_before_kill
-
-        # Restart: telemetry resumes and the loss clears, still no short on a healthy wheel.
-        emu2 = procs.start("emulate", *ports.bus_args(), "--zenoh-port",
-                           str(ports.emulator_zenoh), "--quiet", "--seed", "4")
-
-        def lost_cleared() -> set[int | None]:
-            return {r.wheel for r in _records(alerts_file)
-                    if r.kind is AlertKind.TELEMETRY_LOST and r.state is AlertState.CLEARED}
-
-        assert wait_for(lambda: lost_cleared() == {1, 2, 3, 4}, 20.0), _records(alerts_file)
-        time.sleep(3.0)
-        live = _records(alerts_file)
-        assert all(r.wheel == 2 for r in _short(live)), live
-        rc, _, err = procs.stop(emu2)
-        assert rc == 0, err
-        rc, _, err = procs.stop(mon)
-        assert rc == 0, err
-        del sub
-    finally:
-        session.close()
-        mav.close()
-
-    # Replay the monitor's own recording: the same short-circuit alerts, to the bit (``seq``
-    # aside: it also numbers telemetry_lost records, which live silence ticks time apart).
-    replayed = tmp_path / "replayed.jsonl"
-    done = run_cli("replay", str(recording), "--alerts", str(replayed), timeout=120)
+def _counted(ns: PrivateNetns, kind: str) -> int:
+    before = ns.off_loopback_packets()
+    done = subprocess.run([*ns.prefix(), sys.executable, "-c", _SEND, kind],
+                          capture_output=True, text=True, timeout=30)
     assert done.returncode == 0, done.stderr
-    live_short = [dict(r.to_dict(), seq=0) for r in _short(_records(alerts_file))]
-    replay_short = [dict(r.to_dict(), seq=0) for r in _short(_records(replayed))]
-    assert live_short == replay_short and live_short
+    return ns.off_loopback_packets() - before
 
-    # Nothing but loopback carried traffic meanwhile (a handful allowed for the machine).
-    tx_after = _tx_packets()
-    for name, count in tx_after.items():
-        if name == "lo":
-            continue
-        assert count - tx_before.get(name, 0) <= 20, f"{name} sent packets: {json.dumps(tx_after)}"
+
+@pytest.fixture
+def netns() -> Iterator[PrivateNetns]:
+    """A fresh namespace per probe, so that no probe's late packet lands in another's count."""
+    ns = PrivateNetns()
+    try:
+        ns.__enter__()
+    except NetnsUnavailable as exc:
+        pytest.skip(str(exc))
+    try:
+        yield ns
+    finally:
+        ns.delete()
+
+
+@pytest.mark.parametrize("kind", ["udp4-loopback", "udp6-loopback",
+                                  "mcast6-interface-local-hop0"])
+def test_loopback_sends_are_not_counted(netns: PrivateNetns, kind: str) -> None:
+    assert _counted(netns, kind) == 0
+
+
+@pytest.mark.parametrize("kind", ["udp4-off-machine", "mcast6-hop1", "mcast4-ttl1"])
+def test_a_send_off_loopback_is_counted(netns: PrivateNetns, kind: str) -> None:
+    assert _counted(netns, kind) >= 1

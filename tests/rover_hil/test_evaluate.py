@@ -244,6 +244,7 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]
     return out, json.loads((out / "evaluation.json").read_text())
 
 
+@pytest.mark.slow
 def test_tiny_campaign_writes_its_files(tiny: tuple[Path, dict[str, Any]]) -> None:
     out, doc = tiny
     for name in ("evaluation.md", "evaluation.json", "delay_vs_ratio.png",
@@ -255,6 +256,7 @@ def test_tiny_campaign_writes_its_files(tiny: tuple[Path, dict[str, Any]]) -> No
     assert "## Targets" in text and "per wheel-h" in text
 
 
+@pytest.mark.slow
 def test_tiny_campaign_numbers_are_consistent(tiny: tuple[Path, dict[str, Any]]) -> None:
     _, doc = tiny
     runs = doc["runs"]
@@ -286,6 +288,7 @@ def test_tiny_campaign_numbers_are_consistent(tiny: tuple[Path, dict[str, Any]])
     assert all(a >= b for a, b in zip(rates, rates[1:]))  # thresholds ascend
 
 
+@pytest.mark.slow
 def test_results_do_not_depend_on_the_worker_count(tiny: tuple[Path, dict[str, Any]]) -> None:
     _, doc = tiny
     again = run_campaign(TINY, workers=2)

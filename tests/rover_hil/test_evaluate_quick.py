@@ -5,9 +5,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from rover_hil.cli import main
 
 
+@pytest.mark.slow
 def test_quick_campaign_writes_report_json_and_plots(tmp_path: Path) -> None:
     assert main(["evaluate", "--quick", "--out", str(tmp_path), "--workers", "2"]) == 0
     md = (tmp_path / "evaluation.md").read_text()

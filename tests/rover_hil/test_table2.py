@@ -9,6 +9,9 @@ import pytest
 
 from rover_hil.table2 import RATIOS, Table2Result, Table2Row, reproduce
 
+# Every test shares one reproduction of about 2 s.
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def table(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Table2Result]:
