@@ -90,8 +90,8 @@ def test_garbage_in_a_log_is_reported_and_the_frames_around_it_kept(
     assert err.startswith("error: ") and "line 101" in err and err.count("\n") == 1
 
 
-@pytest.mark.parametrize("suffix,expect", [(".blf", "truncated"), (".asc", "truncated"),
-                                           (".log", "incomplete")])
+@pytest.mark.parametrize("suffix,expect", [(".blf", "truncated"), (".asc", "cut short"),
+                                           (".log", "cut short")])
 def test_truncated_log_keeps_what_came_before(tmp_path: Path, frames: list[OutFrame],
                                               suffix: str, expect: str) -> None:
     log = _write(tmp_path / f"run{suffix}", frames)

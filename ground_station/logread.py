@@ -1,0 +1,600 @@
+"""Recorded CAN logs read exactly as python-can reads them, with every damaged place reported.
+
+:class:`RecordedLog` yields the frames that python-can's own readers (``can.LogReader``) yield,
+in the same order, for every format those readers know: ``.asc .blf .csv .db .log .mf4 .trc``
+and the gzip-compressed ``.asc.gz .blf.gz .csv.gz .log.gz .mf4.gz .trc.gz``. What it adds is an
+honest :class:`LogReport` of what was found on the way:
+
+* **Text formats** (``.log .asc .csv .trc``, plain or ``.gz``) are opened as python-can opens
+  them (locale encoding, universal newlines) and their lines handed, numbered, to python-can's
+  reader. Where python-can would stop at the first line it cannot parse and lose the rest, the
+  line is counted as damage with its number and the same reader goes on with the next line,
+  keeping what it learnt from the header (base, start time, TRC columns). A line with bytes the
+  encoding cannot decode, and a compressed stream cut short, are damage too.
+* **.blf**: python-can's reader, plus what it does not check: a log container that runs past
+  the end of the file (python-can silently reads half of it), and a file header that was never
+  finalised (the writer was killed: the header still says 144 bytes, or counts fewer objects
+  than there are frames).
+* **.mf4**: python-can's reader over asammdf; a file asammdf cannot open is damage at
+  ``header`` and gives no frames (asammdf's cleanup traceback is swallowed).
+* **.db**: the ``messages`` table python-can reads, opened read-only, rows assembled by
+  python-can's own function.
+
+Nothing python-can or asammdf logs while reading reaches the user: their ``can.io`` and
+``asammdf`` log records are captured; a record that means a frame was lost (TRC "Failed to
+parse message") is damage at the current line, one that leaves the frame in place (ASC "DLC vs
+Data Length mismatch") is a warning, and lines python-can skips on purpose (TRC types it does
+not support, such as error frames ``ER``) are counted by reason. Missing trailers (no ``End
+TriggerBlock``, no line end after the last frame) are warnings, not damage, unless a frame was
+cut short. The damage and warning lists keep the first :data:`MAX_KEPT` entries and count the
+rest, so a log of a million malformed lines costs kilobytes, not hundreds of MB.
+
+Every frame is also counted by :class:`FrameKind` (data, CAN FD, remote, error) so the counts
+add up to the total.
+"""
+
+from __future__ import annotations
+
+import gc
+import gzip
+import locale
+import logging
+import os
+import re
+import sqlite3
+import struct
+import sys
+import warnings
+import zlib
+from collections import Counter
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+from typing import IO, TYPE_CHECKING, Any, BinaryIO, Generic, TypeVar, cast
+
+from ground_station.errors import GroundStationError
+
+if TYPE_CHECKING:
+    import can
+
+#: suffixes python-can's ``LogReader`` reads (python-can 4.x, ``can.io.player.MESSAGE_READERS``)
+READ_SUFFIXES: tuple[str, ...] = (".asc", ".blf", ".csv", ".db", ".log", ".mf4", ".trc")
+#: the same, gzip-compressed; python-can cannot read a ``.db`` through gzip
+GZIP_SUFFIXES: tuple[str, ...] = tuple(f"{s}.gz" for s in READ_SUFFIXES if s != ".db")
+TEXT_SUFFIXES: tuple[str, ...] = (".asc", ".csv", ".log", ".trc")
+#: damaged places and warnings kept in full; past this only their number is kept
+MAX_KEPT = 100
+#: distinct reasons for skipped lines kept; the rest are counted under "other"
+MAX_SKIP_REASONS = 20
+
+#: a decoded line holds one of these where the file had bytes the encoding cannot decode
+_UNDECODABLE = re.compile("[\udc80-\udcff]")
+#: python-can log records that leave the frame in place
+_WARNING_ONLY = ("DLC vs Data Length mismatch",)
+#: python-can log records at INFO that are not about a skipped line
+_INFO_IGNORED = ("No file version was found",)
+_LOGGERS = ("can.io", "asammdf")
+
+# BLF file header (python-can's FILE_HEADER_STRUCT) and object header base
+_BLF_HEADER = struct.Struct("<4sLBBBBBBBBQQLL8H8H")
+_BLF_OBJECT = struct.Struct("<4sHHLL")
+
+T = TypeVar("T")
+
+
+class LogReadError(GroundStationError, ValueError):
+    """A path that cannot be read as a log at all: missing, a directory, an unknown suffix."""
+
+
+class FrameKind(Enum):
+    """What one frame is; every frame is exactly one (error before remote before FD)."""
+
+    DATA = "data"
+    FD = "fd"
+    REMOTE = "remote"
+    ERROR = "error"
+
+
+def frame_kind(msg: can.Message) -> FrameKind:
+    """The :class:`FrameKind` of a python-can message."""
+    if msg.is_error_frame:
+        return FrameKind.ERROR
+    if msg.is_remote_frame:
+        return FrameKind.REMOTE
+    if msg.is_fd:
+        return FrameKind.FD
+    return FrameKind.DATA
+
+
+@dataclass(frozen=True)
+class Damage:
+    """One place in a log: where (``line 12``, ``byte 4096``, ``header``, ``end of file``),
+    how many frames were read before it, and what was found there."""
+
+    position: str
+    frames_before: int
+    error: str
+
+
+@dataclass
+class Capped(Generic[T]):
+    """The first ``keep`` items added, and how many were added in all."""
+
+    keep: int = MAX_KEPT
+    items: list[T] = field(default_factory=list)
+    total: int = 0
+
+    def add(self, item: T) -> None:
+        self.total += 1
+        if len(self.items) < self.keep:
+            self.items.append(item)
+
+    @property
+    def more(self) -> int:
+        """Items counted but not kept."""
+        return self.total - len(self.items)
+
+
+@dataclass
+class LogReport:
+    """What reading one log found; filled in while its frames are read.
+
+    ``frames`` read, ``kinds`` per :class:`FrameKind` (summing to ``frames``), ``damage``
+    (frames lost or the file unfinished: replaying it is not the whole recording),
+    ``warnings`` (odd but nothing lost), ``skipped`` lines python-can ignores on purpose, by
+    reason.
+    """
+
+    frames: int = 0
+    kinds: Counter[FrameKind] = field(default_factory=Counter)
+    damage: Capped[Damage] = field(default_factory=Capped)
+    warnings: Capped[Damage] = field(default_factory=Capped)
+    skipped: Counter[str] = field(default_factory=Counter)
+    empty_file: bool = False
+
+    def damaged(self, position: str, error: str) -> None:
+        self.damage.add(Damage(position, self.frames, error))
+
+    def warn(self, position: str, message: str) -> None:
+        self.warnings.add(Damage(position, self.frames, message))
+
+    def skip(self, reason: str) -> None:
+        if reason not in self.skipped and len(self.skipped) >= MAX_SKIP_REASONS:
+            reason = "other"
+        self.skipped[reason] += 1
+
+
+def log_format(path: Path) -> tuple[str, bool]:
+    """``(suffix, compressed)`` of ``path``: ``run.ASC.gz`` -> ``(".asc", True)``.
+
+    Raises :class:`LogReadError` for a suffix python-can cannot read.
+    """
+    suffixes = [s.lower() for s in path.suffixes]
+    compressed = bool(suffixes) and suffixes[-1] == ".gz"
+    suffix = suffixes[-2] if compressed and len(suffixes) >= 2 else (
+        suffixes[-1] if suffixes and not compressed else "")
+    readable = GZIP_SUFFIXES if compressed else READ_SUFFIXES
+    if (suffix + ".gz" if compressed else suffix) not in readable:
+        shown = "".join(path.suffixes[-2:] if compressed else path.suffixes[-1:]) or "(none)"
+        raise LogReadError(
+            f"unknown log format {shown!r} of {path.name}; use one of "
+            f"{' '.join(READ_SUFFIXES)}, or the same with .gz (all but .db)")
+    return suffix, compressed
+
+
+def check_log_path(path: Path) -> tuple[str, bool]:
+    """Say in one line why ``path`` cannot be read, or return :func:`log_format`."""
+    if path.is_dir():
+        raise LogReadError(f"{path} is a directory, not a log file")
+    if not path.exists():
+        raise LogReadError(f"no such log file: {path}")
+    if not path.is_file():
+        raise LogReadError(f"{path} is not a regular file")
+    fmt = log_format(path)
+    if not os.access(path, os.R_OK):
+        raise LogReadError(f"cannot read {path}: permission denied")
+    return fmt
+
+
+def _brief(exc: BaseException) -> str:
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    return f"{type(exc).__name__}: {text[:120]}" if text else type(exc).__name__
+
+
+def _cut_short(msg: can.Message) -> bool:
+    """A data frame with fewer (or, from an odd hex digit, more) data bytes than its DLC."""
+    if msg.is_error_frame or msg.is_remote_frame:
+        return False
+    expected = msg.dlc if msg.is_fd else min(msg.dlc, 8)
+    return len(msg.data) != expected
+
+
+class RecordedLog:
+    """The frames of one recorded log, as python-can reads them; see the module docstring.
+
+    Iterate once; :attr:`report` is complete when the iteration ends (or is closed).
+    Constructing it raises :class:`LogReadError` for a path that is no readable log.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.suffix, self.compressed = check_log_path(path)
+        self.report = LogReport()
+        self._position: Callable[[], str] = lambda: "header"
+        self._current_line = ""
+
+    def __iter__(self) -> Iterator[can.Message]:
+        if self.path.stat().st_size == 0:
+            self.report.empty_file = True
+            return
+        with self._captured():
+            if self.suffix in TEXT_SUFFIXES:
+                yield from self._text()
+            elif self.suffix == ".blf":
+                yield from self._blf()
+            elif self.suffix == ".mf4":
+                yield from self._mf4()
+            else:
+                yield from self._db()
+
+    def _counted(self, msg: can.Message) -> can.Message:
+        self.report.frames += 1
+        self.report.kinds[frame_kind(msg)] += 1
+        return msg
+
+    # -- what the libraries log ----------------------------------------------------------
+
+    @contextmanager
+    def _captured(self) -> Iterator[None]:
+        """Route python-can's and asammdf's log records into the report while reading."""
+        handler = _Handler(self._on_record)
+        saved = []
+        for name in _LOGGERS:
+            logger = logging.getLogger(name)
+            saved.append((logger, logger.propagate, logger.level))
+            logger.addHandler(handler)
+            logger.propagate = False
+            if name == "can.io":
+                logger.setLevel(logging.INFO)  # TRC reports skipped lines at INFO
+        try:
+            yield
+        finally:
+            for logger, propagate, level in saved:
+                logger.removeHandler(handler)
+                logger.propagate = propagate
+                logger.setLevel(level)
+
+    def _on_record(self, record: logging.LogRecord) -> None:
+        try:
+            message = record.getMessage()
+        except Exception:  # a library's own bad format string
+            message = str(record.msg)
+        message = message.replace("TRCReader: ", "")[:160]
+        if record.levelno < logging.WARNING:
+            if record.name.startswith("can.io") and not message.startswith(_INFO_IGNORED):
+                self.report.skip(message)
+            return
+        line = self._current_line.strip()
+        if message.startswith("Failed to parse message") and (not line or line[0] == ";"):
+            return  # TRC: python-can parses the last header line (or nothing) as a frame
+        if message.startswith(_WARNING_ONLY):
+            self.report.warn(self._position(), message)
+        else:
+            self.report.damaged(self._position(), message)
+
+    # -- text formats ----------------------------------------------------------------------
+
+    def _open_text(self) -> IO[str]:
+        encoding = locale.getpreferredencoding(False)  # as python-can opens text logs
+        if self.compressed:
+            return gzip.open(self.path, "rt", encoding=encoding, errors="surrogateescape")
+        return self.path.open("r", encoding=encoding, errors="surrogateescape")
+
+    def _text(self) -> Iterator[can.Message]:
+        from can.io.asc import ASCReader
+        from can.io.canutils import CanutilsLogReader
+        from can.io.csv import CSVReader
+        from can.io.trc import TRCReader
+
+        readers: dict[str, type[Any]] = {
+            ".asc": ASCReader, ".csv": CSVReader, ".log": CanutilsLogReader, ".trc": TRCReader}
+        with self._open_text() as fh:
+            lines = _Lines(fh, self)
+            self._position = lambda: f"line {lines.number}"
+            reader = readers[self.suffix](lines.iterate())
+            last_frame_line = 0
+            last: can.Message | None = None
+            while True:
+                try:
+                    for msg in reader:
+                        last_frame_line, last = lines.number, msg
+                        yield self._counted(msg)
+                    break
+                except Exception as exc:  # python-can gave up on this line; go on after it
+                    text = self._current_line.strip()
+                    if text:  # CSV does not skip blank lines: no loss
+                        self.report.damaged(f"line {lines.number}",
+                                            f"cannot read {text[:40]!r} ({_brief(exc)})")
+                    if not _resume(reader, self.suffix, lines):
+                        break
+            self._check_end(lines, last_frame_line, last)
+
+    def _check_end(self, lines: _Lines, last_frame_line: int,
+                   last: can.Message | None) -> None:
+        tail = lines.tail.strip()
+        damaged_there = bool(self.report.damage.items) and \
+            self.report.damage.items[-1].position == f"line {lines.number}"
+        if tail and lines.tail[-1] not in "\r\n" and damaged_there:
+            d = self.report.damage.items[-1]
+            self.report.damage.items[-1] = Damage(d.position, d.frames_before,
+                                                  f"the last line is cut short: {d.error}")
+        elif tail and lines.tail[-1] not in "\r\n":
+            if last_frame_line != lines.number:
+                if not tail.startswith((";", "//")) and tail.lower() != "end triggerblock":
+                    self.report.damaged(f"line {lines.number}", "the last line is cut short "
+                                        f"(python-can skips it): {tail[:40]!r}")
+            elif last is not None and _cut_short(last):
+                self.report.damaged(
+                    f"line {lines.number}", f"the last line is cut short: "
+                    f"{len(last.data)} data bytes for DLC {last.dlc}")
+            else:
+                self.report.warn(f"line {lines.number}", "no line end after the last frame "
+                                 "(the file may have been cut short)")
+        if self.suffix == ".asc" and lines.last_content.strip().lower() != "end triggerblock":
+            self.report.warn("end of file", "no 'End TriggerBlock' at the end: the recording "
+                             "may not have been closed")
+
+    # -- BLF -------------------------------------------------------------------------------
+
+    def _open_binary(self) -> BinaryIO:
+        if self.compressed:
+            return cast(BinaryIO, gzip.open(self.path, "rb"))
+        return self.path.open("rb")
+
+    def _blf(self) -> Iterator[can.Message]:
+        from can.io.blf import BLFReader
+
+        with self._open_binary() as fh:
+            structure = _blf_structure(fh, None if self.compressed else
+                                       os.fstat(fh.fileno()).st_size)
+        if structure.error is not None:
+            self.report.damaged(*structure.error)
+            if structure.header is None:
+                return
+        with self._open_binary() as fh:
+            self._position = lambda: f"byte {fh.tell()}"
+            try:
+                reader = BLFReader(fh)
+                for msg in reader:
+                    yield self._counted(msg)
+            except Exception as exc:  # BLFParseError, zlib.error, struct.error ...
+                self.report.damaged(self._position(), _brief(exc))
+                return
+        header = structure.header
+        if header is None:
+            return
+        declared, objects, header_size = header
+        actual = structure.size
+        if structure.error is not None:
+            pass  # a cut container says it better than the header
+        elif declared <= header_size and actual > header_size:
+            self.report.damaged(
+                "header", f"the file header was never finalised (it says {declared} bytes, "
+                f"the file has {actual}): the writer did not close it and lost what it still "
+                "held")
+        elif declared < actual:
+            self.report.damaged("header", f"the file header says {declared} bytes, the file "
+                                f"has {actual}: it was not finalised")
+        elif declared > actual:
+            self.report.damaged(f"byte {actual}", f"truncated: {actual} of {declared} bytes")
+        elif objects < self.report.frames:
+            self.report.damaged("header", f"the file header counts {objects} objects but "
+                                f"{self.report.frames} frames were read: it was not finalised")
+
+    # -- MF4 -------------------------------------------------------------------------------
+
+    def _mf4(self) -> Iterator[can.Message]:
+        from can.io.mf4 import MF4Reader
+
+        self._position = lambda: f"after frame {self.report.frames}"
+        with _quiet_library():
+            try:
+                if self.compressed:
+                    with self._open_binary() as fh:
+                        reader = MF4Reader(fh)  # python-can reads it all into memory
+                else:
+                    reader = MF4Reader(str(self.path))
+            except Exception as exc:
+                self.report.damaged("header", f"not a readable MDF file ({_brief(exc)})")
+                return
+            try:
+                for msg in reader:
+                    yield self._counted(msg)
+            except Exception as exc:
+                self.report.damaged(self._position(), _brief(exc))
+            finally:
+                try:
+                    reader.stop()
+                except Exception:
+                    pass
+
+    # -- SQLite ----------------------------------------------------------------------------
+
+    def _db(self) -> Iterator[can.Message]:
+        from can.io.sqlite import SqliteReader
+
+        rows = 0
+        self._position = lambda: f"row {rows + 1}"
+        uri = self.path.resolve().as_uri() + "?mode=ro"
+        try:
+            conn = sqlite3.connect(uri, uri=True)
+        except sqlite3.Error as exc:
+            self.report.damaged("header", _brief(exc))
+            return
+        try:
+            try:
+                cursor = conn.execute("SELECT * FROM messages")  # as python-can's reader
+            except sqlite3.Error as exc:
+                self.report.damaged("header", f"not a python-can log database ({_brief(exc)})")
+                return
+            try:
+                for row in cursor:
+                    rows += 1
+                    yield self._counted(SqliteReader._assemble_message(row))
+            except Exception as exc:
+                self.report.damaged(self._position(), _brief(exc))
+        finally:
+            conn.close()
+
+
+class _Handler(logging.Handler):
+    def __init__(self, on_record: Callable[[logging.LogRecord], None]) -> None:
+        super().__init__(logging.DEBUG)
+        self.on_record = on_record
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.on_record(record)
+
+
+class _Lines:
+    """The lines of a text log as python-can sees them, numbered from 1.
+
+    A line holding bytes the encoding cannot decode (python-can would stop there) is damage
+    and not handed on; so is a compressed stream that ends early or is corrupt.
+    """
+
+    def __init__(self, fh: IO[str], log: RecordedLog) -> None:
+        self.fh = fh
+        self.log = log
+        self.number = 0
+        self.tail = ""
+        self.last_content = ""
+
+    def iterate(self) -> Iterator[str]:
+        log = self.log
+        track = log.suffix == ".asc"  # for its trailer
+        line = ""
+        try:
+            for line in self.fh:
+                self.number += 1
+                if not line.isascii() and _UNDECODABLE.search(line):
+                    log.report.damaged(f"line {self.number}", "bytes that are not text")
+                    continue
+                log._current_line = line
+                if track and line.strip():
+                    self.last_content = line
+                yield line
+        except (OSError, EOFError, zlib.error) as exc:  # gzip cut short or corrupt
+            log.report.damaged(f"line {self.number + 1}", f"compressed data: {_brief(exc)}")
+        self.tail = line
+
+
+class _Prepend:
+    """``first``, then the rest of ``lines``: CSV's reader skips a header line when resumed."""
+
+    def __init__(self, first: str, lines: Iterator[str]) -> None:
+        self.first: str | None = first
+        self.lines = lines
+
+    def __iter__(self) -> _Prepend:
+        return self
+
+    def __next__(self) -> str:
+        if self.first is not None:
+            first, self.first = self.first, None
+            return first
+        return next(self.lines)
+
+    def close(self) -> None:
+        """python-can closes its file at the end; the lines are closed with the file."""
+
+
+def _resume(reader: Any, suffix: str, lines: _Lines) -> bool:
+    """Make ``reader`` go on after a line it failed on, without re-reading its header."""
+    if suffix in (".asc", ".trc"):
+        if not hasattr(reader, "_extract_header"):
+            return False  # a python-can that reads differently: stop at the damage
+        reader._extract_header = lambda: None
+    elif suffix == ".csv":
+        rest = reader.file.lines if isinstance(reader.file, _Prepend) else reader.file
+        reader.file = _Prepend("", rest)
+    return True
+
+
+@dataclass(frozen=True)
+class _BlfStructure:
+    """``header`` (declared file size, object count, header size), the bytes there are, and
+    the first structural error python-can does not report (position, message)."""
+
+    header: tuple[int, int, int] | None
+    size: int
+    error: tuple[str, str] | None
+
+
+def _blf_structure(fh: IO[bytes], size: int | None) -> _BlfStructure:
+    """Walk the file header and the chain of top-level objects without decompressing.
+
+    ``size`` is the file's size where it can be seeked (a plain file), else ``None`` and the
+    objects are read to find their ends (a ``.gz``).
+    """
+    raw = fh.read(_BLF_HEADER.size)
+    if len(raw) < _BLF_HEADER.size or raw[:4] != b"LOGG":
+        return _BlfStructure(None, len(raw), ("header", "not a BLF file (no 'LOGG' header)"))
+    fields = _BLF_HEADER.unpack(raw)
+    header_size, declared, objects = fields[1], fields[10], fields[12]
+    header = (declared, objects, header_size)
+    pos = len(raw) + _skip(fh, max(0, header_size - _BLF_HEADER.size), size, len(raw))
+    if pos < header_size:
+        return _BlfStructure(header, pos, ("header", f"truncated: {pos} of the header's "
+                                           f"{header_size} bytes"))
+    while True:
+        base = fh.read(_BLF_OBJECT.size)
+        if not base:
+            return _BlfStructure(header, pos, None)
+        if len(base) < _BLF_OBJECT.size:
+            return _BlfStructure(header, pos + len(base),
+                                 (f"byte {pos}", "truncated: an object header is cut short"))
+        signature, _, _, obj_size, _ = _BLF_OBJECT.unpack(base)
+        if signature != b"LOBJ" or obj_size < _BLF_OBJECT.size:
+            return _BlfStructure(header, size if size is not None else pos, None)
+        want = obj_size - _BLF_OBJECT.size + obj_size % 4  # python-can skips obj_size % 4
+        start = pos
+        pos += _BLF_OBJECT.size
+        got = _skip(fh, want, size, pos)
+        pos += got
+        if got < want:
+            return _BlfStructure(header, pos, (
+                f"byte {start}", f"truncated: the object at byte {start} needs {obj_size} "
+                f"bytes, the file ends {pos - start} bytes into it"))
+
+
+def _skip(fh: IO[bytes], count: int, size: int | None, pos: int) -> int:
+    """Move ``count`` bytes on from ``pos``; return how many there were."""
+    if size is not None:
+        got = max(0, min(count, size - pos))
+        fh.seek(pos + got)
+        return got
+    got = 0
+    while got < count:
+        chunk = len(fh.read(min(count - got, 1 << 20)))
+        if not chunk:
+            break
+        got += chunk
+    return got
+
+
+@contextmanager
+def _quiet_library() -> Iterator[None]:
+    """No warnings or cleanup tracebacks from asammdf (it prints one from ``__del__`` when a
+    truncated file fails to open)."""
+    saved = sys.unraisablehook
+    sys.unraisablehook = lambda _unraisable: None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        gc.collect()
+        sys.unraisablehook = saved
