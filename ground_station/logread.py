@@ -76,6 +76,8 @@ _WARNING_ONLY = ("DLC vs Data Length mismatch",)
 #: python-can log records at INFO that are not about a skipped line
 _INFO_IGNORED = ("No file version was found",)
 _LOGGERS = ("can.io", "asammdf")
+#: CAN FD data length per DLC code
+_FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 
 # BLF file header (python-can's FILE_HEADER_STRUCT) and object header base
 _BLF_HEADER = struct.Struct("<4sLBBBBBBBBQQLL8H8H")
@@ -207,8 +209,10 @@ def _cut_short(msg: can.Message) -> bool:
     """A data frame with fewer (or, from an odd hex digit, more) data bytes than its DLC."""
     if msg.is_error_frame or msg.is_remote_frame:
         return False
-    expected = msg.dlc if msg.is_fd else min(msg.dlc, 8)
-    return len(msg.data) != expected
+    if not msg.is_fd:
+        return len(msg.data) != min(msg.dlc, 8)
+    # python-can's FD frames carry either the length or (TRC 2.x) the DLC code in ``dlc``
+    return len(msg.data) not in (msg.dlc, _FD_LENGTHS[msg.dlc] if msg.dlc < 16 else -1)
 
 
 class RecordedLog:
@@ -223,7 +227,9 @@ class RecordedLog:
         self.suffix, self.compressed = check_log_path(path)
         self.report = LogReport()
         self._position: Callable[[], str] = lambda: "header"
+        self._line_number: Callable[[], int] = lambda: 0
         self._current_line = ""
+        self._skipped_line = -1
 
     def __iter__(self) -> Iterator[can.Message]:
         if self.path.stat().st_size == 0:
@@ -275,10 +281,13 @@ class RecordedLog:
         if record.levelno < logging.WARNING:
             if record.name.startswith("can.io") and not message.startswith(_INFO_IGNORED):
                 self.report.skip(message)
+                self._skipped_line = self._line_number()
             return
         line = self._current_line.strip()
-        if message.startswith("Failed to parse message") and (not line or line[0] == ";"):
-            return  # TRC: python-can parses the last header line (or nothing) as a frame
+        if message.startswith("Failed to parse message"):
+            if not line or line[0] == ";":
+                return  # TRC: python-can parses the last header line (or nothing) as a frame
+            message = f"cannot read {line[:40]!r} (too few columns)"
         if message.startswith(_WARNING_ONLY):
             self.report.warn(self._position(), message)
         else:
@@ -303,6 +312,7 @@ class RecordedLog:
         with self._open_text() as fh:
             lines = _Lines(fh, self)
             self._position = lambda: f"line {lines.number}"
+            self._line_number = lambda: lines.number
             reader = readers[self.suffix](lines.iterate())
             last_frame_line = 0
             last: can.Message | None = None
@@ -331,17 +341,16 @@ class RecordedLog:
             self.report.damage.items[-1] = Damage(d.position, d.frames_before,
                                                   f"the last line is cut short: {d.error}")
         elif tail and lines.tail[-1] not in "\r\n":
-            if last_frame_line != lines.number:
-                if not tail.startswith((";", "//")) and tail.lower() != "end triggerblock":
-                    self.report.damaged(f"line {lines.number}", "the last line is cut short "
-                                        f"(python-can skips it): {tail[:40]!r}")
-            elif last is not None and _cut_short(last):
+            if last_frame_line == lines.number and last is not None and _cut_short(last):
                 self.report.damaged(
                     f"line {lines.number}", f"the last line is cut short: "
                     f"{len(last.data)} data bytes for DLC {last.dlc}")
-            else:
-                self.report.warn(f"line {lines.number}", "no line end after the last frame "
+            elif last_frame_line == lines.number or self._skipped_line == lines.number:
+                self.report.warn(f"line {lines.number}", "no line end after the last line "
                                  "(the file may have been cut short)")
+            elif not tail.startswith((";", "//")) and tail.lower() != "end triggerblock":
+                self.report.warn(f"line {lines.number}", "the last line has no line end and "
+                                 f"holds no frame python-can reads: {tail[:40]!r}")
         if self.suffix == ".asc" and lines.last_content.strip().lower() != "end triggerblock":
             self.report.warn("end of file", "no 'End TriggerBlock' at the end: the recording "
                              "may not have been closed")

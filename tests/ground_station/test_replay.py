@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import can
@@ -80,7 +79,7 @@ def test_garbage_in_a_log_is_reported_and_the_frames_around_it_kept(
         tmp_path: Path, frames: list[OutFrame], capsys: pytest.CaptureFixture[str]) -> None:
     log = _write(tmp_path / "run.log", frames)
     lines = log.read_bytes().splitlines(keepends=True)
-    lines[100] = os.urandom(30) + b"\n"
+    lines[100] = bytes(range(0x80, 0x9e)) + b"\n"  # 30 bytes that are no text
     log.write_bytes(b"".join(lines))
     result = replay(log)
     assert result.pipeline.counts.frames == len(frames) - 1
@@ -90,16 +89,25 @@ def test_garbage_in_a_log_is_reported_and_the_frames_around_it_kept(
     assert err.startswith("error: ") and "line 101" in err and err.count("\n") == 1
 
 
+def _cut_inside_a_frame(data: bytes, suffix: str) -> bytes:
+    """The bytes up to the middle of the data of a frame about 60 % into the file."""
+    if suffix == ".blf":
+        return data[: int(len(data) * 0.6) + 7]
+    line_start = data.index(b"\n", int(len(data) * 0.6)) + 1
+    marker = b"#" if suffix == ".log" else b" d 8 "
+    return data[: data.index(marker, line_start) + len(marker) + 5]  # 2.5 bytes of data
+
+
 @pytest.mark.parametrize("suffix,expect", [(".blf", "truncated"), (".asc", "cut short"),
                                            (".log", "cut short")])
 def test_truncated_log_keeps_what_came_before(tmp_path: Path, frames: list[OutFrame],
                                               suffix: str, expect: str) -> None:
     log = _write(tmp_path / f"run{suffix}", frames)
-    data = log.read_bytes()
-    log.write_bytes(data[: int(len(data) * 0.6) + 7])
+    log.write_bytes(_cut_inside_a_frame(log.read_bytes(), suffix))
     result = replay(log)
     assert result.damage and expect in result.damage[-1].error
     assert 0.4 * len(frames) < result.pipeline.counts.frames < len(frames)
+    assert result.pipeline.counts.frames == len(list(can.LogReader(str(log))))
     assert main(["replay", str(log)]) == 1
 
 
