@@ -47,7 +47,7 @@ import sys
 import warnings
 import zlib
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from enum import Enum
@@ -150,11 +150,20 @@ class LogReport:
     """
 
     frames: int = 0
-    kinds: Counter[FrameKind] = field(default_factory=Counter)
+    error_frames: int = 0
+    remote_frames: int = 0
+    fd_frames: int = 0
     damage: Capped[Damage] = field(default_factory=Capped)
     warnings: Capped[Damage] = field(default_factory=Capped)
     skipped: Counter[str] = field(default_factory=Counter)
     empty_file: bool = False
+
+    @property
+    def kinds(self) -> Counter[FrameKind]:
+        """Frames per :class:`FrameKind`; they add up to ``frames``."""
+        data = self.frames - self.error_frames - self.remote_frames - self.fd_frames
+        return Counter({FrameKind.DATA: data, FrameKind.FD: self.fd_frames,
+                        FrameKind.REMOTE: self.remote_frames, FrameKind.ERROR: self.error_frames})
 
     def damaged(self, position: str, error: str) -> None:
         self.damage.add(Damage(position, self.frames, error))
@@ -228,27 +237,36 @@ class RecordedLog:
         self.report = LogReport()
         self._position: Callable[[], str] = lambda: "header"
         self._line_number: Callable[[], int] = lambda: 0
-        self._current_line = ""
+        self._line_text: Callable[[], str] = lambda: ""
         self._skipped_line = -1
 
     def __iter__(self) -> Iterator[can.Message]:
         if self.path.stat().st_size == 0:
             self.report.empty_file = True
             return
+        source: Generator[can.Message, None, None]
+        if self.suffix in TEXT_SUFFIXES:
+            source = self._text()
+        elif self.suffix == ".blf":
+            source = self._blf()
+        elif self.suffix == ".mf4":
+            source = self._mf4()
+        else:
+            source = self._db()
+        report = self.report
         with self._captured():
-            if self.suffix in TEXT_SUFFIXES:
-                yield from self._text()
-            elif self.suffix == ".blf":
-                yield from self._blf()
-            elif self.suffix == ".mf4":
-                yield from self._mf4()
-            else:
-                yield from self._db()
-
-    def _counted(self, msg: can.Message) -> can.Message:
-        self.report.frames += 1
-        self.report.kinds[frame_kind(msg)] += 1
-        return msg
+            try:
+                for msg in source:
+                    report.frames += 1  # before the next frame is read: damage counts it
+                    if msg.is_error_frame:
+                        report.error_frames += 1
+                    elif msg.is_remote_frame:
+                        report.remote_frames += 1
+                    elif msg.is_fd:
+                        report.fd_frames += 1
+                    yield msg
+            finally:
+                source.close()
 
     # -- what the libraries log ----------------------------------------------------------
 
@@ -283,7 +301,7 @@ class RecordedLog:
                 self.report.skip(message)
                 self._skipped_line = self._line_number()
             return
-        line = self._current_line.strip()
+        line = self._line_text().strip()
         if message.startswith("Failed to parse message"):
             if not line or line[0] == ";":
                 return  # TRC: python-can parses the last header line (or nothing) as a frame
@@ -301,7 +319,7 @@ class RecordedLog:
             return gzip.open(self.path, "rt", encoding=encoding, errors="surrogateescape")
         return self.path.open("r", encoding=encoding, errors="surrogateescape")
 
-    def _text(self) -> Iterator[can.Message]:
+    def _text(self) -> Generator[can.Message, None, None]:
         from can.io.asc import ASCReader
         from can.io.canutils import CanutilsLogReader
         from can.io.csv import CSVReader
@@ -313,26 +331,27 @@ class RecordedLog:
             lines = _Lines(fh, self)
             self._position = lambda: f"line {lines.number}"
             self._line_number = lambda: lines.number
+            self._line_text = lambda: lines.current
             reader = readers[self.suffix](lines.iterate())
-            last_frame_line = 0
             last: can.Message | None = None
             while True:
                 try:
-                    for msg in reader:
-                        last_frame_line, last = lines.number, msg
-                        yield self._counted(msg)
+                    for last in reader:
+                        yield last
                     break
                 except Exception as exc:  # python-can gave up on this line; go on after it
-                    text = self._current_line.strip()
+                    text = lines.current.strip()
                     if text:  # CSV does not skip blank lines: no loss
                         self.report.damaged(f"line {lines.number}",
                                             f"cannot read {text[:40]!r} ({_brief(exc)})")
                     if not _resume(reader, self.suffix, lines):
                         break
-            self._check_end(lines, last_frame_line, last)
+            lines.iterate().close()  # a reader that stopped early: the end is known
+            self._check_end(lines, last)
 
-    def _check_end(self, lines: _Lines, last_frame_line: int,
-                   last: can.Message | None) -> None:
+    def _check_end(self, lines: _Lines, last: can.Message | None) -> None:
+        # frames were read after the last line was handed out: they came from it
+        last_frame_line = lines.number if self.report.frames > lines.frames_before_tail else 0
         tail = lines.tail.strip()
         damaged_there = bool(self.report.damage.items) and \
             self.report.damage.items[-1].position == f"line {lines.number}"
@@ -362,7 +381,7 @@ class RecordedLog:
             return cast(BinaryIO, gzip.open(self.path, "rb"))
         return self.path.open("rb")
 
-    def _blf(self) -> Iterator[can.Message]:
+    def _blf(self) -> Generator[can.Message, None, None]:
         from can.io.blf import BLFReader
 
         with self._open_binary() as fh:
@@ -376,8 +395,7 @@ class RecordedLog:
             self._position = lambda: f"byte {fh.tell()}"
             try:
                 reader = BLFReader(fh)
-                for msg in reader:
-                    yield self._counted(msg)
+                yield from reader
             except Exception as exc:  # BLFParseError, zlib.error, struct.error ...
                 self.report.damaged(self._position(), _brief(exc))
                 return
@@ -404,7 +422,7 @@ class RecordedLog:
 
     # -- MF4 -------------------------------------------------------------------------------
 
-    def _mf4(self) -> Iterator[can.Message]:
+    def _mf4(self) -> Generator[can.Message, None, None]:
         from can.io.mf4 import MF4Reader
 
         self._position = lambda: f"after frame {self.report.frames}"
@@ -419,8 +437,7 @@ class RecordedLog:
                 self.report.damaged("header", f"not a readable MDF file ({_brief(exc)})")
                 return
             try:
-                for msg in reader:
-                    yield self._counted(msg)
+                yield from reader
             except Exception as exc:
                 self.report.damaged(self._position(), _brief(exc))
             finally:
@@ -431,7 +448,7 @@ class RecordedLog:
 
     # -- SQLite ----------------------------------------------------------------------------
 
-    def _db(self) -> Iterator[can.Message]:
+    def _db(self) -> Generator[can.Message, None, None]:
         from can.io.sqlite import SqliteReader
 
         rows = 0
@@ -451,7 +468,7 @@ class RecordedLog:
             try:
                 for row in cursor:
                     rows += 1
-                    yield self._counted(SqliteReader._assemble_message(row))
+                    yield SqliteReader._assemble_message(row)
             except Exception as exc:
                 self.report.damaged(self._position(), _brief(exc))
         finally:
@@ -471,33 +488,61 @@ class _Lines:
     """The lines of a text log as python-can sees them, numbered from 1.
 
     A line holding bytes the encoding cannot decode (python-can would stop there) is damage
-    and not handed on; so is a compressed stream that ends early or is corrupt.
+    and not handed on; so is a compressed stream that ends early or is corrupt. The per-line
+    state lives in the generator's locals (this sits on the hot path of every text format);
+    :attr:`number` and :attr:`current` read them only when a damaged place needs them.
     """
 
     def __init__(self, fh: IO[str], log: RecordedLog) -> None:
         self.fh = fh
         self.log = log
-        self.number = 0
         self.tail = ""
         self.last_content = ""
+        self.frames_before_tail = 0
+        self._final: tuple[int, str] | None = None
+        self._gen = self._iterate()
 
-    def iterate(self) -> Iterator[str]:
-        log = self.log
-        track = log.suffix == ".asc"  # for its trailer
-        line = ""
+    def iterate(self) -> Generator[str, None, None]:
+        return self._gen
+
+    @property
+    def number(self) -> int:
+        """The number of the line handed out last."""
+        return self._state()[0]
+
+    @property
+    def current(self) -> str:
+        """The line handed out last."""
+        return self._state()[1]
+
+    def _state(self) -> tuple[int, str]:
+        frame = getattr(self._gen, "gi_frame", None)
+        if self._final is not None or frame is None:
+            return self._final or (0, "")
+        f_locals = frame.f_locals
+        return f_locals.get("number", 0), f_locals.get("line", "")
+
+    def _iterate(self) -> Generator[str, None, None]:
+        report = self.log.report
+        track = self.log.suffix == ".asc"  # for its trailer
+        number, line, given, content = 0, "", 0, ""
         try:
             for line in self.fh:
-                self.number += 1
+                number += 1
                 if not line.isascii() and _UNDECODABLE.search(line):
-                    log.report.damaged(f"line {self.number}", "bytes that are not text")
+                    report.damaged(f"line {number}", "bytes that are not text")
                     continue
-                log._current_line = line
                 if track and line.strip():
-                    self.last_content = line
+                    content = line
+                given = report.frames
                 yield line
         except (OSError, EOFError, zlib.error) as exc:  # gzip cut short or corrupt
-            log.report.damaged(f"line {self.number + 1}", f"compressed data: {_brief(exc)}")
-        self.tail = line
+            number += 1
+            line = ""
+            report.damaged(f"line {number}", f"compressed data: {_brief(exc)}")
+        finally:
+            self._final = (number, line)
+            self.tail, self.last_content, self.frames_before_tail = line, content, given
 
 
 class _Prepend:
