@@ -108,6 +108,12 @@ SEVERITY: dict[tuple[AlertKind, AlertState], Severity] = {
     (AlertKind.TELEMETRY_CORRUPT, AlertState.SUSPECTED): Severity.WARNING,
     (AlertKind.TELEMETRY_CORRUPT, AlertState.CONFIRMED): Severity.ERROR,
     (AlertKind.TELEMETRY_CORRUPT, AlertState.CLEARED): Severity.NOTICE,
+    (AlertKind.TELEMETRY_CONFLICT, AlertState.SUSPECTED): Severity.WARNING,
+    (AlertKind.TELEMETRY_CONFLICT, AlertState.CONFIRMED): Severity.ERROR,
+    (AlertKind.TELEMETRY_CONFLICT, AlertState.CLEARED): Severity.NOTICE,
+    (AlertKind.RECORDING_FAILED, AlertState.SUSPECTED): Severity.WARNING,
+    (AlertKind.RECORDING_FAILED, AlertState.CONFIRMED): Severity.ERROR,
+    (AlertKind.RECORDING_FAILED, AlertState.CLEARED): Severity.NOTICE,
 }
 
 #: Confirmed alerts of these kinds put the HEARTBEAT in MAV_STATE_CRITICAL until cleared.

@@ -5,7 +5,12 @@ Fields (all always present, in this order):
 ``rover``   rover id string
 ``wheel``   1-4, or ``None`` for the whole rover
 ``kind``    :class:`AlertKind` value: ``short_circuit``, ``telemetry_lost``,
-            ``telemetry_corrupt``
+            ``telemetry_corrupt`` (frames that fail their checks, physically impossible
+            values), ``telemetry_conflict`` (a wheel's stream is not one consistent
+            sequence: a stuck or erratic alive counter, two sources on one identifier, a
+            counter that runs ahead of the clock, a wrong period; while it is open that
+            wheel's short-circuit verdicts are held), ``recording_failed`` (``wheel`` None:
+            the ``--log`` recording stopped on a write error; detection goes on)
 ``state``   :class:`AlertState` value: ``suspected``, ``confirmed``, ``cleared``
 ``model``   ``"A"``, ``"B"`` or ``None`` (short circuits only, once classified)
 ``ratio``   estimated shorted fraction delta, or ``None``
@@ -32,6 +37,8 @@ class AlertKind(Enum):
     SHORT_CIRCUIT = "short_circuit"
     TELEMETRY_LOST = "telemetry_lost"
     TELEMETRY_CORRUPT = "telemetry_corrupt"
+    TELEMETRY_CONFLICT = "telemetry_conflict"
+    RECORDING_FAILED = "recording_failed"
 
 
 class AlertState(Enum):

@@ -11,7 +11,8 @@ checks run in this order, and the first failure is the verdict:
 3. ``WRONG_LENGTH``: no data (``None``) or a length other than 8.
 4. ``BAD_CRC``: byte 7 is not the CRC-8/SAE-J1850 of the identifier and bytes 0-6. Every
    single-bit error and every burst of up to 8 bits is caught.
-5. ``BAD_FORMAT``: a valid CRC but non-zero reserved bits 52-55 (a sender of another version).
+5. ``BAD_FORMAT``: a valid CRC but non-zero reserved bits 52-55 (a sender of another version),
+   or, in a MotorThermal frame, non-zero reserved bytes 2-5.
 6. the alive counter, per identifier, against the last *accepted* counter of that identifier,
    with ``delta = (counter - last) mod 16``:
 
@@ -51,7 +52,9 @@ and frames rejected by checks 1-5 change nothing but the verdict counts.
 
 Limits of a 4-bit counter: a loss of ``n`` frames with ``n >= 16`` is seen modulo 16 (16 lost
 frames look like none were lost, 17 like one). Catching that needs receive timestamps, which
-this module deliberately does not use; the caller compares them with the cycle time.
+this module deliberately does not use: :class:`protocols.stream.StreamMonitor` judges each
+stream over time (losses counted by time, counters that run ahead of the clock, two sources on
+one identifier, a wrong period) on top of these per-frame verdicts.
 
 No input raises out of :meth:`FrameChecker.check`: any identifier, any data (``None``, any
 length, any type) and any flag values give a verdict.
@@ -73,11 +76,13 @@ from protocols.telemetry import (
     FRAME_IDS,
     FRAME_LENGTH,
     RESERVED_MASK_BYTE6,
+    MOTOR_THERMAL_IDS,
     ROVER_POSE_ID,
     Sample,
     Wheel,
     decode_emulator_status_fast,
     decode_motor_telemetry_fast,
+    decode_motor_thermal_fast,
     decode_rover_pose_fast,
     motor_telemetry_id,
 )
@@ -112,7 +117,7 @@ class CheckResult:
     """Outcome of :meth:`FrameChecker.check`.
 
     ``verdict``; ``arbitration_id`` as received (``None`` if it was not an integer);
-    ``wheel`` 1-4 for a MotorTelemetry identifier, else ``None``; ``sample`` the decoded value
+    ``wheel`` 1-4 for a MotorTelemetry or MotorThermal identifier, else ``None``; ``sample`` the decoded value
     for accepted frames only (``None`` for every rejected frame); ``lost`` the number of frames
     missing before this one (non-zero only with OK_SOME_LOST).
     """
@@ -181,6 +186,7 @@ class _Stream:
 
 _VERDICTS: Final = tuple(Verdict)
 _WHEELS: Final[dict[int, Wheel]] = {motor_telemetry_id(w): w for w in Wheel}
+_THERMAL_WHEELS: Final[dict[int, Wheel]] = dict(zip(MOTOR_THERMAL_IDS, Wheel, strict=True))
 
 
 def _delta_table(max_delta: int) -> tuple[tuple[Verdict, int], ...]:
@@ -294,7 +300,7 @@ class FrameChecker:
             self._unknown[Verdict.UNKNOWN_ID] += 1
             return CheckResult(Verdict.UNKNOWN_ID, ident, None, None)
         assert ident is not None
-        wheel = _WHEELS.get(ident)
+        wheel = _WHEELS.get(ident) or _THERMAL_WHEELS.get(ident)
 
         # 2.-5. shape, CRC, reserved bits; a rejection here touches only the counts.
         frame = _as_bytes(data)
@@ -399,6 +405,8 @@ def _shape_verdict(
         return Verdict.BAD_CRC
     if frame[6] & RESERVED_MASK_BYTE6:
         return Verdict.BAD_FORMAT
+    if ident in _THERMAL_WHEELS and any(frame[2:6]):
+        return Verdict.BAD_FORMAT
     return None
 
 
@@ -408,5 +416,7 @@ def _decode(arbitration_id: int, frame: bytes) -> Sample:
         return decode_motor_telemetry_fast(arbitration_id, frame, verify=False)
     if arbitration_id == EMULATOR_STATUS_ID:
         return decode_emulator_status_fast(frame, verify=False)
+    if arbitration_id in _THERMAL_WHEELS:
+        return decode_motor_thermal_fast(arbitration_id, frame, verify=False)
     assert arbitration_id == ROVER_POSE_ID
     return decode_rover_pose_fast(frame, verify=False)

@@ -1,4 +1,4 @@
-"""The CAN frame codec of rover-hil: motor telemetry, emulator status and rover pose.
+"""The CAN frame codec of rover-hil: motor telemetry, motor thermal, emulator status, rover pose.
 
 Every frame is a classical CAN data frame with an 11-bit identifier and 8 data bytes,
 little-endian, described by ``rover_hil.dbc`` (shipped beside this module):
@@ -9,28 +9,28 @@ ID         frame             payload
 0x201-204  MotorTelemetry    wheel 1-4: current 0.001 A, speed 0.01 rad/s, voltage 0.001 V
 0x210      EmulatorStatus    simulated time ms (uint32, wraps), 4 flags, motor rate Hz
 0x211      RoverPose         x, y 0.01 m, heading 0.0001 rad
+0x221-224  MotorThermal      wheel 1-4: winding temperature 0.1 degC (int16), 10 Hz;
+                             bytes 2-5 reserved (zero)
 =========  ================  ============================================================
 
 Bits 48-51 of every frame are the alive counter (+1 modulo 16 per frame of that ID), bits
 52-55 are zero and byte 7 is the CRC-8/SAE-J1850 of :func:`protocols.crc.frame_crc`. No
 frame carries the ground truth of injected faults.
 
-Physical values are encoded and decoded through cantools with the DBC, so the DBC and the code
-cannot drift apart. Out-of-range values are saturated here before cantools sees them (cantools
-refuses them); NaN is refused. Only the counter and the CRC are computed by our own code.
+Two codecs, one contract. The hot path (the encoders the emulator sends with, the ``*_fast``
+decoders and :class:`~protocols.checker.FrameChecker`) is ``struct`` plus the 256-entry CRC
+table and does not import cantools (importing cantools imports python-can: ~0.6 s of CPU at
+every start). The cantools codec, driven by the DBC (:func:`load_database`,
+:func:`decode_motor_telemetry`, :func:`encode_motor_telemetry_reference`, ...), is the
+reference: the tests prove the two identical on every frame, so the DBC and the code cannot
+drift apart. cantools is imported lazily, on the first call of a reference function.
+Out-of-range values are saturated at the signal's DBC range (+-inf too); NaN is refused.
 
-The ground station needs >= 50,000 frames/s for replay and ~8,900 frames/s live, so the
-``*_fast`` decoders do the decoder's work with one ``struct.unpack`` and the 256-entry CRC
-table, and the FrameChecker uses them on the hot path. Measured with
-``benchmarks/bench_codec.py`` (one core of the development machine, Python 3.11, best of 7
-over 100,000 distinct frames): cantools ``Message.decode`` alone ~520,000 frames/s;
+Measured with ``benchmarks/bench_codec.py`` (one core of the development machine, Python 3.11,
+best of 7 over 100,000 distinct frames): cantools ``Message.decode`` alone ~520,000 frames/s;
 :func:`decode_motor_telemetry` (cantools plus the length, CRC and reserved-bit checks)
 ~205,000 frames/s (4.9 us); :func:`decode_motor_telemetry_fast` ~740,000 frames/s (1.35 us);
-:func:`encode_motor_telemetry` ~95,000 frames/s. So cantools 45.1 (its bit unpacking is
-compiled) is not too slow by itself; the fast path is kept because it is 3.6 times cheaper than
-the checked cantools path and leaves the per-frame budget (20 us at 50,000 frames/s) to the
-detector. The tests prove the fast decoders identical to the cantools decoders on every valid
-frame.
+the cantools encoder ~95,000 frames/s.
 
 Pure: no I/O and no bus access.
 """
@@ -46,8 +46,6 @@ from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Final
 
-import cantools
-
 from protocols.crc import frame_crc
 from protocols.domain import Wheel
 from protocols.errors import FrameError
@@ -60,8 +58,10 @@ if TYPE_CHECKING:
 MOTOR_TELEMETRY_IDS: Final[tuple[int, ...]] = (0x201, 0x202, 0x203, 0x204)
 EMULATOR_STATUS_ID: Final = 0x210
 ROVER_POSE_ID: Final = 0x211
+MOTOR_THERMAL_IDS: Final[tuple[int, ...]] = (0x221, 0x222, 0x223, 0x224)
 #: Every identifier of the contract, motor telemetry first.
-FRAME_IDS: Final[tuple[int, ...]] = (*MOTOR_TELEMETRY_IDS, EMULATOR_STATUS_ID, ROVER_POSE_ID)
+FRAME_IDS: Final[tuple[int, ...]] = (
+    *MOTOR_TELEMETRY_IDS, EMULATOR_STATUS_ID, ROVER_POSE_ID, *MOTOR_THERMAL_IDS)
 
 FRAME_LENGTH: Final = 8
 COUNTER_MODULUS: Final = 16
@@ -75,6 +75,7 @@ MOTOR_RATE_HZ_MAX: Final = 1000.0
 MOTOR_CYCLE_S_DEFAULT: Final = 0.010
 STATUS_CYCLE_S: Final = 0.100
 POSE_CYCLE_S: Final = 0.100
+THERMAL_CYCLE_S: Final = 0.100
 
 SIM_TIME_MODULUS_MS: Final = 1 << 32
 #: File name of the DBC inside the ``protocols`` package.
@@ -86,8 +87,16 @@ SPEED_RAD_S_PER_BIT: Final = 0.01
 VOLTAGE_V_PER_BIT: Final = 0.001
 POSITION_M_PER_BIT: Final = 0.01
 HEADING_RAD_PER_BIT: Final = 0.0001
+TEMPERATURE_C_PER_BIT: Final = 0.1
 
 _WHEEL_BY_ID: Final[dict[int, Wheel]] = {0x200 + w: w for w in Wheel}
+_WHEEL_BY_THERMAL_ID: Final[dict[int, Wheel]] = {0x220 + w: w for w in Wheel}
+_CYCLE_S: Final[dict[int, float]] = {
+    **{i: MOTOR_CYCLE_S_DEFAULT for i in MOTOR_TELEMETRY_IDS},
+    EMULATOR_STATUS_ID: STATUS_CYCLE_S,
+    ROVER_POSE_ID: POSE_CYCLE_S,
+    **{i: THERMAL_CYCLE_S for i in MOTOR_THERMAL_IDS},
+}
 _TWO_PI: Final = 2.0 * math.pi
 
 
@@ -136,7 +145,17 @@ class RoverPose:
     counter: int
 
 
-Sample = MotorSample | EmulatorStatus | RoverPose
+@dataclass(frozen=True, slots=True)
+class ThermalSample:
+    """One decoded MotorThermal frame: ``wheel`` 1-4, ``temperature_c`` winding temperature in
+    degC (0.1 degC steps), ``counter`` alive counter 0-15."""
+
+    wheel: Wheel
+    temperature_c: float
+    counter: int
+
+
+Sample = MotorSample | EmulatorStatus | RoverPose | ThermalSample
 
 
 # --------------------------------------------------------------------------- database
@@ -151,6 +170,8 @@ def load_database() -> Database:
         # A stale editable install can register the package as a namespace package, where
         # importlib.resources fails; the file still sits beside this module.
         text = Path(__file__).with_name(DBC_NAME).read_text(encoding="utf-8")
+    import cantools  # the reference codec only: the hot path never imports it
+
     db = cantools.database.load_string(text, database_format="dbc")
     if not isinstance(db, cantools.database.can.Database):  # pragma: no cover - format fixed
         raise FrameError("rover_hil.dbc is not a CAN database")
@@ -162,13 +183,11 @@ def _dbc_message(arbitration_id: int) -> DbcMessage:
 
 
 def cycle_time_s(arbitration_id: int) -> float:
-    """Nominal cycle time in s of a frame, from the DBC's GenMsgCycleTime attribute."""
-    if arbitration_id not in FRAME_IDS:
+    """Nominal cycle time in s of a frame (equal to the DBC's GenMsgCycleTime; tested)."""
+    cycle_s = _CYCLE_S.get(arbitration_id)
+    if cycle_s is None:
         raise FrameError(f"0x{arbitration_id:X} is not a rover-hil frame")
-    cycle_ms = _dbc_message(arbitration_id).cycle_time
-    if cycle_ms is None:  # pragma: no cover - the DBC defines all
-        raise FrameError(f"no GenMsgCycleTime for 0x{arbitration_id:X}")
-    return cycle_ms / 1000.0
+    return cycle_s
 
 
 def motor_cycle_s(rate_hz: float = MOTOR_RATE_HZ_DEFAULT) -> float:
@@ -293,10 +312,10 @@ def _check_frame(arbitration_id: int, data: bytes | bytearray | memoryview) -> b
 # --------------------------------------------------------------------------- motor telemetry
 
 
-def encode_motor_telemetry(
+def encode_motor_telemetry_reference(
     wheel: int, current_a: float, speed_rad_s: float, voltage_v: float, counter: int
 ) -> bytes:
-    """The 8 data bytes of wheel ``wheel``'s MotorTelemetry frame (ID ``0x200 + wheel``).
+    """cantools reference of :func:`encode_motor_telemetry` (same bytes; tested).
 
     Values are rounded to the nearest step (0.001 A, 0.01 rad/s, 0.001 V); values beyond a
     signal's range (and +-inf) saturate at its limit; NaN raises FrameError, as does a counter
@@ -371,7 +390,7 @@ def decode_motor_telemetry_fast(
 # --------------------------------------------------------------------------- emulator status
 
 
-def encode_emulator_status(
+def encode_emulator_status_reference(
     sim_time_ms: int,
     *,
     running: bool,
@@ -381,7 +400,7 @@ def encode_emulator_status(
     motor_rate_hz: float = MOTOR_RATE_HZ_DEFAULT,
     counter: int,
 ) -> bytes:
-    """The 8 data bytes of the EmulatorStatus frame (ID 0x210).
+    """cantools reference of :func:`encode_emulator_status`: the 8 data bytes of 0x210.
 
     ``sim_time_ms`` (an integer) is sent modulo 2**32; ``motor_rate_hz`` is rounded and
     saturated to 0-4095; NaN raises FrameError.
@@ -453,8 +472,8 @@ def wrap_heading_rad(heading_rad: float) -> float:
     return (heading_rad + math.pi) % _TWO_PI - math.pi
 
 
-def encode_rover_pose(x_m: float, y_m: float, heading_rad: float, counter: int) -> bytes:
-    """The 8 data bytes of the RoverPose frame (ID 0x211).
+def encode_rover_pose_reference(x_m: float, y_m: float, heading_rad: float, counter: int) -> bytes:
+    """cantools reference of :func:`encode_rover_pose`: the 8 data bytes of 0x211.
 
     ``x_m`` and ``y_m`` are rounded to 0.01 m and saturate at +-327.67 m (+-inf too);
     ``heading_rad`` is wrapped to [-pi, pi) and rounded to 0.0001 rad. NaN anywhere, or an
@@ -508,6 +527,195 @@ def decode_rover_pose_fast(
     )
 
 
+# --------------------------------------------------------------------------- fast encoders
+#
+# The same bytes as the cantools references above (tests/protocols/test_telemetry_codec.py
+# proves it over the whole value range): saturate at the DBC range, round like cantools
+# (``round(value / scale)``, Python's half-to-even), pack with ``struct``, add the CRC.
+
+_INT16_MIN: Final = -(1 << 15)
+_INT16_MAX: Final = (1 << 15) - 1
+
+
+def _number_or_raise(name: str, value: object) -> float:
+    try:
+        number = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise FrameError(f"{name} value {value!r} is not a number") from None
+    if math.isnan(number):
+        raise FrameError(f"{name} is NaN")
+    return number
+
+
+def _raw16(name: str, value: object, scale: float) -> int:
+    """``value`` saturated at the int16 signal range of step ``scale``, as its raw integer."""
+    number = _number_or_raise(name, value)
+    number = min(max(number, _INT16_MIN * scale), _INT16_MAX * scale)
+    return min(max(round(number / scale), _INT16_MIN), _INT16_MAX)
+
+
+def _with_crc(arbitration_id: int, body: bytes) -> bytes:
+    return body + bytes((frame_crc(arbitration_id, body),))
+
+
+_BODY_HHH: Final = struct.Struct("<hhhB")
+
+
+def encode_motor_telemetry(
+    wheel: int, current_a: float, speed_rad_s: float, voltage_v: float, counter: int
+) -> bytes:
+    """The 8 data bytes of wheel ``wheel``'s MotorTelemetry frame (ID ``0x200 + wheel``).
+
+    Values are rounded to the nearest step (0.001 A, 0.01 rad/s, 0.001 V); values beyond a
+    signal's range (and +-inf) saturate at its limit; NaN raises FrameError, as does a counter
+    outside 0-15 or a wheel outside 1-4. No cantools (see the module docstring).
+    """
+    arbitration_id = motor_telemetry_id(wheel)
+    body = _BODY_HHH.pack(
+        _raw16("ArmatureCurrent", current_a, CURRENT_A_PER_BIT),
+        _raw16("WheelSpeed", speed_rad_s, SPEED_RAD_S_PER_BIT),
+        _raw16("ArmatureVoltage", voltage_v, VOLTAGE_V_PER_BIT),
+        _counter(counter),
+    )
+    return _with_crc(arbitration_id, body)
+
+
+_STATUS_BODY: Final = struct.Struct("<IHB")
+
+
+def encode_emulator_status(
+    sim_time_ms: int,
+    *,
+    running: bool,
+    realtime: bool,
+    overrun: bool = False,
+    stopping: bool = False,
+    motor_rate_hz: float = MOTOR_RATE_HZ_DEFAULT,
+    counter: int,
+) -> bytes:
+    """The 8 data bytes of the EmulatorStatus frame (ID 0x210).
+
+    ``sim_time_ms`` (an integer) is sent modulo 2**32; ``motor_rate_hz`` is rounded and
+    saturated to 0-4095; NaN raises FrameError.
+    """
+    try:
+        time_ms = operator.index(sim_time_ms)
+    except TypeError:
+        raise FrameError(f"sim_time_ms {sim_time_ms!r} is not an integer") from None
+    rate = round(min(max(_number_or_raise("MotorRate", motor_rate_hz), 0.0), 4095.0))
+    word = (int(bool(running)) | int(bool(realtime)) << 1 | int(bool(overrun)) << 2
+            | int(bool(stopping)) << 3 | rate << 4)
+    body = _STATUS_BODY.pack(time_ms % SIM_TIME_MODULUS_MS, word, _counter(counter))
+    return _with_crc(EMULATOR_STATUS_ID, body)
+
+
+def encode_rover_pose(x_m: float, y_m: float, heading_rad: float, counter: int) -> bytes:
+    """The 8 data bytes of the RoverPose frame (ID 0x211).
+
+    ``x_m`` and ``y_m`` are rounded to 0.01 m and saturate at +-327.67 m (+-inf too);
+    ``heading_rad`` is wrapped to [-pi, pi) and rounded to 0.0001 rad. NaN anywhere, or an
+    infinite heading (which has no direction), raises FrameError.
+    """
+    try:
+        heading = float(heading_rad)
+    except (TypeError, ValueError):
+        raise FrameError(f"heading {heading_rad!r} is not a number") from None
+    if not math.isfinite(heading):
+        raise FrameError(f"heading {heading} is not finite")
+    body = _BODY_HHH.pack(
+        _raw16("PositionX", x_m, POSITION_M_PER_BIT),
+        _raw16("PositionY", y_m, POSITION_M_PER_BIT),
+        _raw16("Heading", wrap_heading_rad(heading), HEADING_RAD_PER_BIT),
+        _counter(counter),
+    )
+    return _with_crc(ROVER_POSE_ID, body)
+
+
+# --------------------------------------------------------------------------- motor thermal
+
+
+def motor_thermal_id(wheel: int) -> int:
+    """MotorThermal identifier of ``wheel`` (1-4): ``0x220 + wheel``."""
+    if wheel not in _WHEEL_BY_THERMAL_ID.values():
+        raise FrameError(f"wheel {wheel!r} is not 1-4")
+    return 0x220 + int(wheel)
+
+
+def thermal_wheel_of(arbitration_id: int) -> Wheel:
+    """Wheel (1-4) of a MotorThermal identifier; FrameError for any other identifier."""
+    wheel = _WHEEL_BY_THERMAL_ID.get(arbitration_id)
+    if wheel is None:
+        raise FrameError(f"0x{arbitration_id:X} is not a MotorThermal identifier")
+    return wheel
+
+
+_THERMAL_STRUCT: Final = struct.Struct("<hIBB")
+_THERMAL_BODY: Final = struct.Struct("<hIB")
+
+
+def encode_motor_thermal(wheel: int, temperature_c: float, counter: int) -> bytes:
+    """The 8 data bytes of wheel ``wheel``'s MotorThermal frame (ID ``0x220 + wheel``).
+
+    ``temperature_c`` is rounded to 0.1 degC and saturates at -3276.8 / +3276.7 degC; bytes
+    2-5 are zero; NaN, a counter outside 0-15 or a wheel outside 1-4 raise FrameError.
+    """
+    arbitration_id = motor_thermal_id(wheel)
+    body = _THERMAL_BODY.pack(
+        _raw16("WindingTemperature", temperature_c, TEMPERATURE_C_PER_BIT), 0, _counter(counter))
+    return _with_crc(arbitration_id, body)
+
+
+def encode_motor_thermal_reference(wheel: int, temperature_c: float, counter: int) -> bytes:
+    """cantools reference of :func:`encode_motor_thermal` (same bytes; tested)."""
+    arbitration_id = motor_thermal_id(wheel)
+    message = _dbc_message(arbitration_id)
+    signals: dict[str, float | int] = {
+        "WindingTemperature": _saturated(message, "WindingTemperature", temperature_c),
+        "Spare": 0,
+        "AliveCounter": _counter(counter),
+    }
+    return _finish(arbitration_id, message, signals)
+
+
+def decode_motor_thermal(
+    arbitration_id: int, data: bytes | bytearray | memoryview
+) -> ThermalSample:
+    """Decode a MotorThermal frame with cantools (reference decoder); FrameError on length,
+    CRC, reserved bits (52-55 and bytes 2-5)."""
+    wheel = thermal_wheel_of(arbitration_id)
+    frame = _check_frame(arbitration_id, data)
+    values = _decoded(arbitration_id, frame)
+    if _integer(values, "Spare"):
+        raise FrameError(f"frame 0x{arbitration_id:X} has reserved bytes set")
+    return ThermalSample(wheel, _number(values, "WindingTemperature"),
+                         _integer(values, "AliveCounter"))
+
+
+def decode_motor_thermal_fast(
+    arbitration_id: int, data: bytes | bytearray | memoryview, *, verify: bool = True
+) -> ThermalSample:
+    """Same result as :func:`decode_motor_thermal`, with ``struct`` instead of cantools."""
+    wheel = _WHEEL_BY_THERMAL_ID.get(arbitration_id)
+    if wheel is None:
+        raise FrameError(f"0x{arbitration_id:X} is not a MotorThermal identifier")
+    if len(data) != FRAME_LENGTH:
+        raise FrameError(f"frame 0x{arbitration_id:X} has {len(data)} bytes, expected 8")
+    raw, spare, byte6, crc = _THERMAL_STRUCT.unpack(data)
+    if verify:
+        if crc != frame_crc(arbitration_id, data):
+            raise FrameError(f"frame 0x{arbitration_id:X} fails its CRC")
+        if byte6 & RESERVED_MASK_BYTE6:
+            raise FrameError(f"frame 0x{arbitration_id:X} has reserved bits set")
+        if spare:
+            raise FrameError(f"frame 0x{arbitration_id:X} has reserved bytes set")
+    return ThermalSample(wheel, raw * TEMPERATURE_C_PER_BIT, byte6 & 0x0F)
+
+
+def is_motor_thermal_id(arbitration_id: int) -> bool:
+    """True for a MotorThermal identifier (0x221-0x224)."""
+    return arbitration_id in _WHEEL_BY_THERMAL_ID
+
+
 # --------------------------------------------------------------------------- any frame
 
 
@@ -521,6 +729,8 @@ def decode_frame(
         return decode_emulator_status_fast(data, verify=verify)
     if arbitration_id == ROVER_POSE_ID:
         return decode_rover_pose_fast(data, verify=verify)
+    if arbitration_id in _WHEEL_BY_THERMAL_ID:
+        return decode_motor_thermal_fast(arbitration_id, data, verify=verify)
     raise FrameError(f"0x{arbitration_id:X} is not a rover-hil frame")
 
 
@@ -546,4 +756,7 @@ def encode_sample(sample: Sample) -> tuple[int, bytes]:
         return ROVER_POSE_ID, encode_rover_pose(
             sample.x_m, sample.y_m, sample.heading_rad, sample.counter
         )
+    if isinstance(sample, ThermalSample):
+        return motor_thermal_id(sample.wheel), encode_motor_thermal(
+            sample.wheel, sample.temperature_c, sample.counter)
     raise FrameError(f"cannot encode {type(sample).__name__}")
