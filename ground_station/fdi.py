@@ -19,7 +19,13 @@ and the watch on the telemetry itself.
   dropped rather than fed as stale data;
 * :meth:`RoverFdi.on_corrupt` for frames the checker rejected (``wheel`` None when the frame
   cannot be attributed): a sustained rate and fraction of such frames raises
-  ``telemetry_corrupt``.
+  ``telemetry_corrupt``;
+* :meth:`RoverFdi.on_integrity` with every wheel frame's stream verdict
+  (:class:`protocols.stream.StreamMonitor`): while a wheel's stream is inconsistent
+  (``ok`` False) it raises ``telemetry_conflict``; the caller feeds none of that wheel's
+  samples meanwhile, the wheel counts as heard (not lost), and its tests restart when the
+  stream is consistent again, so no short-circuit verdict comes from a mixed stream;
+* :meth:`RoverFdi.on_temperature` with each MotorThermal reading (kept per wheel).
 
 Each returns the :class:`~protocols.alerts.AlertRecord` transitions it caused, with ``t`` the
 telemetry time of the frame (or tick) at which they happened. :meth:`RoverFdi.snapshot` gives a
@@ -42,7 +48,7 @@ from ground_station.detector import (
     WheelVerdict,
 )
 from ground_station.errors import ConfigError, WheelError
-from ground_station.lifecycle import AlertLifecycle, AlertSequence, LifecycleConfig
+from ground_station.lifecycle import AlertLifecycle, AlertSequence, LifecycleConfig, Phase
 from protocols.alerts import AlertKind, AlertRecord, AlertState
 
 WHEELS = (1, 2, 3, 4)
@@ -53,6 +59,14 @@ def _lost_lifecycle() -> LifecycleConfig:
     return LifecycleConfig(
         confirm_hold_s=0.7, confirm_max_s=0.7, drop_hold_s=0.0, clear_hold_s=0.0, rearm_s=0.0,
         burst=5, refill_s=30.0,
+    )
+
+
+def _conflict_lifecycle() -> LifecycleConfig:
+    # The stream verdict has its own hysteresis; confirmed if it lasts 0.5 s.
+    return LifecycleConfig(
+        confirm_hold_s=0.5, confirm_max_s=0.5, drop_hold_s=0.0, clear_hold_s=0.0, rearm_s=2.0,
+        burst=3, refill_s=60.0,
     )
 
 
@@ -188,6 +202,7 @@ class _Wheel:
         self.torque_tried = False
         self.model: ShortModel | None = None
         self.ratio: float | None = None
+        self.held = False  # samples withheld: the stream is inconsistent
 
 
 class RoverFdi:
@@ -214,6 +229,10 @@ class RoverFdi:
             self.sequence,
         )
         self._t: float | None = None
+        self._conflict = {w: AlertLifecycle(rover_id, w, AlertKind.TELEMETRY_CONFLICT,
+                                            _conflict_lifecycle(), self.sequence)
+                          for w in WHEELS}
+        self._temperature_c: dict[int, tuple[float, float]] = {}
 
     def _wheel(self, wheel: int) -> _Wheel:
         try:
@@ -375,6 +394,42 @@ class RoverFdi:
         rate.bad += float(count)
         rec = self._corrupt_update(rate, life, t_s)
         return [] if rec is None else [rec]
+
+    def on_integrity(self, t_s: float, wheel: int, ok: bool, reason: str = "") -> list[AlertRecord]:
+        """The stream verdict of a frame of ``wheel`` at ``t_s`` (see the module docstring)."""
+        ws = self._wheel(wheel)
+        life = self._conflict[wheel]
+        if ok and life.phase is Phase.IDLE and not ws.held:
+            return []
+        if not math.isfinite(t_s):
+            return []
+        self._clock(t_s)
+        if not ok:
+            # Frames arrive, they are only not trusted: the wheel is not lost.
+            ws.held = True
+            ws.t_last = t_s if ws.t_last is None or t_s > ws.t_last else ws.t_last
+        elif ws.held:
+            ws.held = False
+            ws.detector.note_gap()  # a fresh start: nothing of the mixed stream carries over
+        rec = life.update(t_s, not ok, detail=reason if not ok else "stream consistent again")
+        return [] if rec is None else [rec]
+
+    def conflict_state(self, wheel: int) -> AlertState | None:
+        """The open ``telemetry_conflict`` alert of ``wheel``, or None."""
+        self._wheel(wheel)
+        return self._conflict[wheel].state
+
+    def on_temperature(self, t_s: float, wheel: int, temperature_c: float) -> None:
+        """The latest winding temperature of ``wheel`` (degC) at telemetry time ``t_s``."""
+        self._wheel(wheel)
+        if math.isfinite(t_s) and math.isfinite(temperature_c):
+            self._temperature_c[wheel] = (t_s, temperature_c)
+
+    def temperature_c(self, wheel: int) -> float | None:
+        """The latest winding temperature of ``wheel`` in degC, or None before any."""
+        self._wheel(wheel)
+        latest = self._temperature_c.get(wheel)
+        return None if latest is None else latest[1]
 
     def _corrupt_update(self, rate: _Rate, life: AlertLifecycle, t_s: float) -> AlertRecord | None:
         if rate.t_s == -math.inf:

@@ -2,9 +2,13 @@
 
 One :class:`MonitorPipeline` serves both the live ``monitor`` and offline ``replay``, so the
 same frames give exactly the same alerts: every frame goes through the
-:class:`~protocols.checker.FrameChecker` (CRC, counter, length, ID), accepted MotorTelemetry
-samples feed :class:`~ground_station.fdi.RoverFdi`, rejected ones count as corrupt, and each
-frame's timestamp also ticks the telemetry-loss watch. Timestamps are rounded to the
+:class:`~protocols.checker.FrameChecker` (CRC, counter, length, ID), then each wheel's frames
+through the :class:`~protocols.stream.StreamMonitor` (the stream as a sequence over time: its
+verdict goes to :meth:`RoverFdi.on_integrity`, and only the samples it releases, one frame
+late and never while the stream is inconsistent, feed :class:`~ground_station.fdi.RoverFdi`;
+MotorThermal readings go to :meth:`RoverFdi.on_temperature`), rejected and physically
+impossible frames count as corrupt, and each frame's timestamp also ticks the telemetry-loss
+watch. Timestamps are rounded to the
 microsecond first, the resolution logs keep, so a replayed ``.log`` or ``.csv`` recording
 reproduces the live values to the bit.
 
@@ -21,7 +25,8 @@ from dataclasses import dataclass, field
 from ground_station.fdi import FdiConfig, RoverFdi
 from protocols.alerts import AlertRecord
 from protocols.checker import FrameChecker, Verdict
-from protocols.telemetry import EmulatorStatus, MotorSample, RoverPose
+from protocols.stream import StreamConfig, StreamMonitor, StreamVerdict
+from protocols.telemetry import EmulatorStatus, MotorSample, RoverPose, ThermalSample
 
 #: ticks of the loss watch are only needed this often (telemetry seconds)
 TICK_PERIOD_S = 0.01
@@ -49,9 +54,11 @@ class PipelineCounts:
 class MonitorPipeline:
     """Frame checker + per-rover FDI. Feed it with :meth:`on_frame`; see the module docstring."""
 
-    def __init__(self, rover_id: str, config: FdiConfig | None = None) -> None:
+    def __init__(self, rover_id: str, config: FdiConfig | None = None,
+                 stream_config: StreamConfig | None = None) -> None:
         self.rover_id = rover_id
         self.checker = FrameChecker()
+        self.streams = StreamMonitor(stream_config)
         self.fdi = RoverFdi(rover_id, config)
         self.counts = PipelineCounts()
         self.status: EmulatorStatus | None = None
@@ -72,12 +79,13 @@ class MonitorPipeline:
         self.counts.verdicts[wheel][result.verdict.value] += 1
         out: list[AlertRecord] = []
         sample = result.sample
-        if result.accepted and sample is not None:
-            if isinstance(sample, MotorSample):
-                out += self.fdi.on_sample(t, int(sample.wheel), sample.current_a,
-                                          sample.speed_rad_s, sample.voltage_v)
-            elif isinstance(sample, EmulatorStatus):
+        stream = self.streams.on_frame(t, result, data)
+        if stream is not None:
+            out += self._on_stream(t, stream)
+        elif result.accepted and sample is not None:
+            if isinstance(sample, EmulatorStatus):
                 self.status = sample
+                self.streams.on_status(t, sample)
             elif isinstance(sample, RoverPose):
                 self.pose = sample
         elif result.verdict in (Verdict.BAD_CRC, Verdict.WRONG_LENGTH, Verdict.BAD_FORMAT):
@@ -91,6 +99,19 @@ class MonitorPipeline:
         self.counts.alerts += len(out)
         return out
 
+    def _on_stream(self, t: float, stream: StreamVerdict) -> list[AlertRecord]:
+        """A wheel frame's stream verdict: integrity, corruption, the released sample."""
+        out = self.fdi.on_integrity(t, stream.wheel, stream.consistent, stream.detail)
+        if stream.implausible:
+            out += self.fdi.on_corrupt(t, stream.wheel)
+        released, t_released = stream.release, stream.release_t_s
+        if isinstance(released, MotorSample) and t_released is not None:
+            out += self.fdi.on_sample(t_released, int(released.wheel), released.current_a,
+                                      released.speed_rad_s, released.voltage_v)
+        elif isinstance(released, ThermalSample) and t_released is not None:
+            self.fdi.on_temperature(t_released, int(released.wheel), released.temperature_c)
+        return out
+
     def tick(self, t_s: float) -> list[AlertRecord]:
         """Advance the loss watch to ``t_s`` without a frame (live silence only)."""
         out = self.fdi.on_tick(canonical_time_s(t_s))
@@ -101,7 +122,10 @@ class MonitorPipeline:
         """Checker counts per wheel, for a printed summary."""
         rows = []
         for wheel in (1, 2, 3, 4, 0):
-            counts = self.counts.verdicts[wheel]
+            counts = dict(self.counts.verdicts[wheel])
+            if wheel and counts:
+                # Lost by the clock as well as by the counter (a 4-bit counter wraps).
+                counts["lost"] = self.streams.lost(0x200 + wheel)
             if counts:
-                rows.append((f"wheel {wheel}" if wheel else "other", dict(counts)))
+                rows.append((f"wheel {wheel}" if wheel else "other", counts))
         return rows
