@@ -3,7 +3,8 @@
 :class:`EmulatorCore` owns one :class:`~emulator.sim.RoverSim`, its sensors and the alive
 counters. ``advance_to(t_s)`` steps the physics (1 kHz) up to simulated time ``t_s`` and
 returns every frame that falls due on the way: the four ``MotorTelemetry`` frames at the
-telemetry rate, ``EmulatorStatus`` and ``RoverPose`` every 100 ms. ``handle(request)`` answers
+telemetry rate, ``EmulatorStatus``, ``RoverPose`` and the four ``MotorThermal`` frames (winding
+temperatures of the thermal model) every 100 ms. ``handle(request)`` answers
 the control channel's inject / clear / status requests. No bus, no clock, no threads: the
 process shell (:mod:`emulator.cli_emulate`) paces it against the wall clock and sends the
 frames; tests drive it directly and count.
@@ -44,8 +45,10 @@ from protocols.telemetry import (
     AliveCounters,
     encode_emulator_status,
     encode_motor_telemetry,
+    encode_motor_thermal,
     encode_rover_pose,
     motor_telemetry_id,
+    motor_thermal_id,
 )
 
 #: telemetry rates the contract allows, per wheel
@@ -160,7 +163,17 @@ class EmulatorCore:
                                  self._alive.take(ROVER_POSE_ID))
         self.counters.status += 1
         self.counters.pose += 1
-        return [OutFrame(t, EMULATOR_STATUS_ID, status), OutFrame(t, ROVER_POSE_ID, pose)]
+        return [OutFrame(t, EMULATOR_STATUS_ID, status), OutFrame(t, ROVER_POSE_ID, pose),
+                *self._thermal_frames(t)]
+
+    def _thermal_frames(self, t: float) -> list[OutFrame]:
+        temps = self.sim.temperature_c
+        frames = []
+        for k, temp_c in enumerate(temps.reshape(-1)[:4]):
+            ident = motor_thermal_id(k + 1)
+            frames.append(OutFrame(t, ident, encode_motor_thermal(
+                k + 1, float(temp_c), self._alive.take(ident))))
+        return frames
 
     # -- control -------------------------------------------------------------------------
 

@@ -88,7 +88,7 @@ class MonitorPipeline:
                 self.streams.on_status(t, sample)
             elif isinstance(sample, RoverPose):
                 self.pose = sample
-        elif result.verdict in (Verdict.BAD_CRC, Verdict.WRONG_LENGTH, Verdict.BAD_FORMAT):
+        if result.verdict in (Verdict.BAD_CRC, Verdict.WRONG_LENGTH, Verdict.BAD_FORMAT):
             # UNKNOWN_ID is only counted: a shared bus carries other nodes' frames.
             out += self.fdi.on_corrupt(t, wheel or None)
         if self.last_frame_t_s is None or t > self.last_frame_t_s:

@@ -12,7 +12,14 @@ any ``ffX1::``) is refused, as are ``socketcand`` and URL channels (``socket://.
 
 :func:`open_bus` also enlarges the receive buffer of a ``udp_multicast`` socket to 4 MiB
 (python-can leaves the kernel default of about 256 frames; a 0.8 s pause of the receiver then
-loses frames). :func:`recv_safe` survives a malformed datagram, on which python-can's
+loses frames), and makes it take only datagrams sent *to the group*: python-can binds the socket
+to ``[::]:port`` on every interface, so a unicast datagram to ``::1`` or ``127.0.0.1`` on that
+port would be taken as a CAN frame. :func:`accept_only_group` asks the kernel for each
+datagram's destination (``IPV6_RECVPKTINFO`` / ``IP_PKTINFO``) and drops, and counts, every
+datagram whose destination is not the group (:func:`foreign_datagrams`). Binding to the group
+address instead is not portable: Linux needs an interface (scope id) for an interface-local
+group and then filters by that interface, which is not always the one the kernel routes the
+group through. :func:`recv_safe` survives a malformed datagram, on which python-can's
 ``recv()`` raises ``CanOperationError``, and counts it instead.
 
 This is an adapter: it imports ``can`` and touches sockets. The codec and the checker do not.
@@ -25,7 +32,9 @@ import ipaddress
 import logging
 import os
 import re
+import select
 import socket
+import struct
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -236,12 +245,97 @@ def open_bus(
     elif receive_own_messages is not None:
         kwargs["receive_own_messages"] = receive_own_messages
     bus = can.Bus(**kwargs)
-    if config.interface == "udp_multicast" and receive_buffer_bytes > 0:
+    if config.interface == "udp_multicast":
+        if receive_buffer_bytes > 0:
+            try:
+                set_receive_buffer(bus, receive_buffer_bytes)
+            except OSError as error:
+                log.warning("could not enlarge the receive buffer: %s", error)
         try:
-            set_receive_buffer(bus, receive_buffer_bytes)
-        except OSError as error:
-            log.warning("could not enlarge the receive buffer: %s", error)
+            accept_only_group(bus)
+        except Exception:
+            bus.shutdown()
+            raise
     return bus
+
+
+#: Linux's SO_TIMESTAMPNS (python-can asks for it) and IP_PKTINFO.
+_SO_TIMESTAMPNS: Final = getattr(socket, "SO_TIMESTAMPNS", 35)
+_IP_PKTINFO: Final = getattr(socket, "IP_PKTINFO", 8)
+_ANCILLARY_BYTES: Final = 256
+
+
+class _GroupFilter:
+    """Replaces python-can's ``GeneralPurposeUdpMulticastBus.recv``: group datagrams only."""
+
+    def __init__(self, multicast: Any) -> None:
+        self.multicast = multicast
+        self.sock: socket.socket = multicast._socket
+        self.group = ipaddress.ip_address(str(multicast.group).split("%", 1)[0])
+        self.foreign = 0
+        if self.sock.family == socket.AF_INET6:
+            self.sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_RECVPKTINFO, 1)
+        else:
+            self.sock.setsockopt(socket.IPPROTO_IP, _IP_PKTINFO, 1)
+
+    def _destination(self, ancillary: list[tuple[int, int, bytes]]
+                     ) -> ipaddress.IPv4Address | ipaddress.IPv6Address | None:
+        for level, kind, data in ancillary:
+            if level == socket.IPPROTO_IPV6 and kind == socket.IPV6_PKTINFO and len(data) >= 16:
+                address = ipaddress.IPv6Address(data[:16])
+                return address.ipv4_mapped or address
+            if level == socket.IPPROTO_IP and kind == _IP_PKTINFO and len(data) >= 12:
+                return ipaddress.IPv4Address(data[8:12])
+        return None
+
+    @staticmethod
+    def _timestamp(ancillary: list[tuple[int, int, bytes]]) -> float:
+        for level, kind, data in ancillary:
+            if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(data) >= 16:
+                seconds, nanoseconds = struct.unpack("@ll", data[:16])
+                return seconds + nanoseconds * 1e-9
+        return time.time()
+
+    def recv(self, timeout: float | None = None) -> tuple[bytes, Any, float] | None:
+        """``(data, sender, timestamp)`` of the next datagram sent to the group, or ``None``."""
+        deadline = None if timeout is None else time.monotonic() + max(timeout, 0.0)
+        while True:
+            remaining = None if deadline is None else max(deadline - time.monotonic(), 0.0)
+            try:
+                ready, _, _ = select.select([self.sock], [], [], remaining)
+                if not ready:
+                    return None
+                data, ancillary, _flags, sender = self.sock.recvmsg(
+                    self.multicast.max_buffer, _ANCILLARY_BYTES)
+            except OSError as error:
+                raise can.CanOperationError(f"failed to receive: {error}") from error
+            if self._destination(ancillary) == self.group:
+                return data, sender, self._timestamp(ancillary)
+            self.foreign += 1
+
+
+def accept_only_group(bus: can.BusABC) -> None:
+    """Make a python-can ``udp_multicast`` bus drop datagrams not sent to its group.
+
+    python-can 4.6 keeps the socket private (``bus._multicast._socket``); this replaces that
+    object's ``recv`` with :class:`_GroupFilter`'s, which returns what python-can's returns
+    (data, sender, kernel receive timestamp). Raises BusConfigError if the bus is not shaped
+    like that (another python-can version), rather than silently accepting unicast.
+    """
+    multicast = getattr(bus, "_multicast", None)
+    if multicast is None or not hasattr(multicast, "_socket") or not hasattr(multicast, "recv"):
+        raise BusConfigError("this python-can udp_multicast bus cannot be limited to its group")
+    if isinstance(getattr(multicast, "_group_filter", None), _GroupFilter):
+        return
+    group_filter = _GroupFilter(multicast)
+    multicast._group_filter = group_filter
+    multicast.recv = group_filter.recv
+
+
+def foreign_datagrams(bus: can.BusABC) -> int:
+    """Datagrams a udp_multicast bus dropped because they were not sent to its group."""
+    group_filter = getattr(getattr(bus, "_multicast", None), "_group_filter", None)
+    return group_filter.foreign if isinstance(group_filter, _GroupFilter) else 0
 
 
 def _socket_of(bus: can.BusABC) -> socket.socket:

@@ -17,10 +17,13 @@ from protocols.control import (
 )
 from protocols.telemetry import (
     EMULATOR_STATUS_ID,
+    FRAME_IDS,
     MOTOR_TELEMETRY_IDS,
     ROVER_POSE_ID,
     decode_emulator_status,
     decode_motor_telemetry,
+    decode_motor_thermal,
+    motor_thermal_id,
 )
 
 
@@ -47,13 +50,24 @@ def test_frames_are_valid_continuous_and_in_time_order() -> None:
     checker = FrameChecker()
     verdicts = [checker.check(f.arbitration_id, f.data).verdict for f in frames]
     # The first frame of each ID is INITIAL, every other one OK: CRC valid, no gap.
-    assert verdicts.count(Verdict.INITIAL) == 6
+    assert verdicts.count(Verdict.INITIAL) == len(FRAME_IDS)
     assert all(v in (Verdict.OK, Verdict.INITIAL) for v in verdicts)
     times = [f.t_s for f in frames]
     assert times == sorted(times)
     status = [decode_emulator_status(f.data) for f in frames
               if f.arbitration_id == EMULATOR_STATUS_ID]
     assert status[-1].sim_time_ms == 3000
+
+
+def test_thermal_frames_carry_the_winding_temperatures_at_10_hz() -> None:
+    core = _core()
+    frames = core.advance_to(2.0)
+    for wheel in (1, 2, 3, 4):
+        mine = [f for f in frames if f.arbitration_id == motor_thermal_id(wheel)]
+        assert len(mine) == 20
+        last = decode_motor_thermal(motor_thermal_id(wheel), mine[-1].data)
+        assert last.temperature_c == pytest.approx(float(core.sim.temperature_c[wheel - 1]),
+                                                   abs=0.05)
 
 
 def test_chunked_advance_equals_one_advance() -> None:

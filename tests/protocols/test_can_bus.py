@@ -21,6 +21,7 @@ from protocols.bus import (
     ReceiveStats,
     add_bus_arguments,
     check_loopback,
+    foreign_datagrams,
     frame_message,
     is_interface_local_group,
     open_bus,
@@ -211,6 +212,49 @@ def test_a_garbage_datagram_does_not_kill_recv_safe() -> None:
             if message.arbitration_id == 0x203 and bytes(message.data) == data:
                 break
         assert stats.malformed >= 1 and stats.frames >= 1
+
+
+def _packed(arbitration_id: int, data: bytes) -> bytes:
+    """A datagram exactly as python-can's udp_multicast sends a frame."""
+    from can.interfaces.udp_multicast.utils import pack_message
+
+    return pack_message(can.Message(arbitration_id=arbitration_id, data=data,
+                                    is_extended_id=False))
+
+
+@pytest.mark.parametrize("family,address", [(socket.AF_INET6, "::1"),
+                                            (socket.AF_INET, "127.0.0.1")])
+def test_a_unicast_datagram_to_the_bus_port_is_no_frame(family: int, address: str) -> None:
+    forged = encode_motor_telemetry(4, 30.0, 0.0, 0.0, 9)
+    genuine = encode_motor_telemetry(4, 0.4, 12.0, 7.0, 9)
+    with open_bus(local_config()) as bus, socket.socket(family, socket.SOCK_DGRAM) as raw:
+        raw.sendto(_packed(0x204, forged), (address, PORT))
+        raw.sendto(_packed(0x204, forged), (address, PORT))
+        bus.send(frame_message(0x204, genuine))
+        seen = []
+        for _ in range(100):
+            message = recv_safe(bus, RECV_TIMEOUT_S)
+            assert message is not None
+            seen.append(bytes(message.data))
+            if seen[-1] == genuine:
+                break
+        assert forged not in seen and seen[-1] == genuine
+        assert foreign_datagrams(bus) == 2
+
+
+def test_without_the_filter_python_can_takes_a_unicast_datagram() -> None:
+    # The hole the filter closes, shown on python-can's own bus.
+    forged = encode_motor_telemetry(4, 30.0, 0.0, 0.0, 9)
+    with can.Bus(interface="udp_multicast", channel=DEFAULT_CHANNEL, port=PORT,
+                 hop_limit=0) as bus, socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as raw:
+        raw.sendto(_packed(0x204, forged), ("::1", PORT))
+        for _ in range(100):
+            message = bus.recv(RECV_TIMEOUT_S)
+            assert message is not None
+            if bytes(message.data) == forged:
+                break
+        else:
+            raise AssertionError("the unicast datagram was not received")
 
 
 # ---------------------------------------------------------------------------- recv_safe logic
