@@ -2,10 +2,12 @@
 
 Runs the rover twin (:class:`emulator.runtime.EmulatorCore`) paced against the wall clock
 (``--speed X`` runs X times faster; ``--speed 0`` as fast as it can), sends every frame on a
-python-can bus (default: loopback ``udp_multicast``), records them with ``--log FILE`` in any
-python-can format chosen by extension, and takes fault injection while it runs over zenoh
-(``rover-hil inject/clear/status``) and, when enabled, MAVLink ``MAV_CMD_INJECT_FAILURE``.
-SIGINT and SIGTERM stop it cleanly: the log is flushed and closed, the exit code is 0.
+python-can bus (default: loopback ``udp_multicast``), records them with ``--log FILE``
+(:class:`protocols.recording.Recorder`: flushed every 0.5 s, so a killed emulator loses at most
+that; a write error stops the recording, never the emulator), and takes fault injection while
+it runs over zenoh (``rover-hil inject/clear/status``) and, when enabled, MAVLink
+``MAV_CMD_INJECT_FAILURE``. SIGINT and SIGTERM stop it cleanly: the log is flushed and
+closed, the exit code is 0.
 """
 
 from __future__ import annotations
@@ -31,7 +33,6 @@ from emulator.sim import RoverSim
 from protocols.keys import DEFAULT_ROVER_ID, check_rover_id
 
 DEFAULT_MISSION = "patrol"
-LOG_SUFFIXES = (".log", ".asc", ".blf", ".csv", ".mf4", ".trc", ".txt")
 
 
 class _Stop:
@@ -76,7 +77,7 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
                              '"at": 5}, ...]}')
     parser.add_argument("--log", type=Path, default=None, metavar="FILE",
                         help="record every frame sent; format by extension "
-                             "(.log .asc .blf .csv .mf4 .trc)")
+                             "(.log .asc .blf .csv .trc .txt; flushed every 0.5 s)")
     parser.add_argument("--zenoh-port", type=int, default=EMULATOR_PORT,
                         help=f"port of the zenoh control endpoint on 127.0.0.1 "
                              f"(default {EMULATOR_PORT})")
@@ -124,9 +125,13 @@ def _check(args: argparse.Namespace) -> None:
         raise ParameterError(f"--speed must be >= 0, got {args.speed}")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ParameterError(f"--duration must be > 0, got {args.duration}")
-    if args.log is not None and args.log.suffix.lower() not in LOG_SUFFIXES:
-        raise ParameterError(f"--log: unknown format {args.log.suffix!r}; "
-                             f"use one of {' '.join(LOG_SUFFIXES)}")
+    if args.log is not None:
+        from protocols.recording import RecordingError, check_live_suffix
+
+        try:
+            check_live_suffix(args.log)
+        except RecordingError as exc:
+            raise ParameterError(str(exc)) from None
     if args.mavlink_inject and args.mavlink_key is None and not args.mavlink_insecure:
         raise ParameterError("--mavlink-inject needs --mavlink-key (or --mavlink-insecure)")
 
@@ -145,19 +150,17 @@ class _Outputs:
     """The bus and the optional log writer, closed in the right order exactly once."""
 
     def __init__(self, args: argparse.Namespace) -> None:
-        import can
-
         from protocols.bus import open_bus
+        from protocols.recording import Recorder, RecordingError
 
         self.bus = open_bus(args)
-        self.writer: Any = None
+        self.recorder: Recorder | None = None
         if args.log is not None:
-            args.log.parent.mkdir(parents=True, exist_ok=True)
             try:
-                self.writer = can.Logger(str(args.log))
-            except Exception as exc:
+                self.recorder = Recorder(args.log)
+            except RecordingError as exc:
                 self.bus.shutdown()
-                raise EmulatorError(f"cannot record to {args.log}: {exc}") from None
+                raise EmulatorError(str(exc)) from None
         self.sent = 0
         self.send_errors = 0
         self._closed = False
@@ -175,16 +178,23 @@ class _Outputs:
             except Exception:
                 self.send_errors += 1
                 continue
-            if self.writer is not None:
-                self.writer.on_message_received(msg)
+            if self.recorder is not None:
+                self._warn(self.recorder.write(msg))
+        if self.recorder is not None and not frames:
+            self._warn(self.recorder.poll())
+
+    @staticmethod
+    def _warn(failure: Any) -> None:
+        if failure is not None:
+            print(f"\nwarning: {failure.message()}", file=sys.stderr, flush=True)
 
     def close(self) -> None:
         if self._closed:
             return
         self._closed = True
         try:
-            if self.writer is not None:
-                self.writer.stop()
+            if self.recorder is not None:
+                self._warn(self.recorder.close())
         finally:
             self.bus.shutdown()
 

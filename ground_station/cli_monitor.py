@@ -5,7 +5,10 @@ Reads MotorTelemetry from any python-can bus (same options and loopback default 
 raises the alerts it produces on MAVLink (default ``udpout:127.0.0.1:14550``; ``--mavlink``
 repeatable), on zenoh (``rover/<id>/alert``, per-wheel health, liveliness, state queryable)
 and as JSON lines (``--alerts FILE``). It shows what it sees while it runs and never raises
-on a bad frame: the checker counts it. SIGINT/SIGTERM or ``--duration`` end it with exit 0.
+on a bad frame: the checker counts it. ``--log FILE`` records every frame through
+:class:`protocols.recording.Recorder` (flushed every 0.5 s; a write error such as a full disk
+stops the recording, not the monitor, and raises a ``recording_failed`` alert). SIGINT/SIGTERM
+or ``--duration`` end it with exit 0.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from typing import IO, Any
 from ground_station.errors import GroundStationError
 from ground_station.fdi import RoverSnapshot, WheelSnapshot
 from ground_station.pipeline import MonitorPipeline
-from protocols.alerts import AlertRecord, AlertState, to_json
+from protocols.alerts import AlertKind, AlertRecord, AlertState, to_json
 from protocols.keys import DEFAULT_ROVER_ID, check_rover_id
 
 DEFAULT_MAVLINK = "udpout:127.0.0.1:14550"
@@ -52,7 +55,8 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
     parser.add_argument("--alerts", default=None, metavar="FILE",
                         help="append one JSON line per alert transition ('-' for stdout)")
     parser.add_argument("--log", type=Path, default=None, metavar="FILE",
-                        help="record every received frame (python-can format by extension); "
+                        help="record every received frame (python-can format by extension: "
+                             ".log .asc .blf .csv .trc .txt; flushed every 0.5 s); "
                              "replaying it gives the same alerts")
     parser.add_argument("--mavlink", action="append", default=None, metavar="URL",
                         help=f"MAVLink 2 output (repeatable; default {DEFAULT_MAVLINK}; "
@@ -185,22 +189,35 @@ class AlertSinks:
 
 
 def _check(args: argparse.Namespace) -> None:
+    from protocols.recording import RecordingError, check_live_suffix
+
     check_rover_id(args.rover)
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise GroundStationError(f"--duration must be > 0, got {args.duration}")
+    if args.log is not None:
+        try:
+            check_live_suffix(args.log)
+        except RecordingError as exc:
+            raise GroundStationError(str(exc)) from None
+
+
+def recording_failed(pipeline: MonitorPipeline, failure: Any, t_s: float) -> AlertRecord:
+    """The ``recording_failed`` alert of a recording that stopped (detection goes on)."""
+    return AlertRecord(rover=pipeline.rover_id, wheel=None, kind=AlertKind.RECORDING_FAILED,
+                       state=AlertState.CONFIRMED, model=None, ratio=None, t=t_s,
+                       detail=failure.message(), seq=pipeline.fdi.sequence.take())
 
 
 def run(args: argparse.Namespace) -> int:
-    import can
-
     from protocols.bus import ReceiveStats, open_bus, recv_safe
+    from protocols.recording import Recorder
 
     _check(args)
     pipeline = MonitorPipeline(args.rover)
     stop = _Stop()
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     bus = None
-    writer: Any = None
+    recorder: Recorder | None = None
     sinks: AlertSinks | None = None
     view = _View(args.quiet)
     stats = ReceiveStats()
@@ -208,8 +225,7 @@ def run(args: argparse.Namespace) -> int:
         sinks = AlertSinks(args, lambda: snapshot_to_dict(pipeline.fdi.snapshot()))
         bus = open_bus(args)
         if args.log is not None:
-            args.log.parent.mkdir(parents=True, exist_ok=True)
-            writer = can.Logger(str(args.log))
+            recorder = Recorder(args.log)
         t_end = math.inf if args.duration is None else time.monotonic() + args.duration
         next_report = 0.0
         last_rx = time.time()
@@ -224,14 +240,20 @@ def run(args: argparse.Namespace) -> int:
                 if msg.timestamp < last_stamp:
                     msg.timestamp = last_stamp
                 last_stamp = msg.timestamp
-                if writer is not None:
-                    writer.on_message_received(msg)
+                failure = recorder.write(msg) if recorder is not None else None
                 records = pipeline.on_frame(
                     msg.timestamp, msg.arbitration_id, msg.data,
                     is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
                     is_error_frame=msg.is_error_frame, is_fd=msg.is_fd)
-            elif time.time() - last_rx > SILENCE_TICK_S:
-                records = pipeline.tick(time.time())
+            else:
+                failure = recorder.poll() if recorder is not None else None
+                if time.time() - last_rx > SILENCE_TICK_S:
+                    records = pipeline.tick(time.time())
+            if failure is not None:
+                print(f"warning: {failure.message()}", file=sys.stderr, flush=True)
+                t_fail = pipeline.last_frame_t_s
+                records.append(recording_failed(
+                    pipeline, failure, t_fail if t_fail is not None else time.time()))
             for record in records:
                 sinks.alert(record)
                 view.alert(record)
@@ -243,8 +265,10 @@ def run(args: argparse.Namespace) -> int:
                 view.update(snap, pipeline, stats)
     finally:
         view.close()
-        if writer is not None:
-            writer.stop()
+        if recorder is not None:
+            failure = recorder.close()
+            if failure is not None:
+                print(f"warning: {failure.message()}", file=sys.stderr)
         if bus is not None:
             bus.shutdown()
         if sinks is not None:
@@ -332,4 +356,4 @@ def _fmt(value: float | None, spec: str) -> str:
     return "-" if value is None else format(value, spec)
 
 
-__all__ = ["add_arguments", "run", "snapshot_to_dict", "wheel_health"]
+__all__ = ["add_arguments", "recording_failed", "run", "snapshot_to_dict", "wheel_health"]

@@ -75,8 +75,8 @@ from protocols.telemetry import (
     EMULATOR_STATUS_ID,
     FRAME_IDS,
     FRAME_LENGTH,
-    RESERVED_MASK_BYTE6,
     MOTOR_THERMAL_IDS,
+    RESERVED_MASK_BYTE6,
     ROVER_POSE_ID,
     Sample,
     Wheel,
@@ -117,9 +117,9 @@ class CheckResult:
     """Outcome of :meth:`FrameChecker.check`.
 
     ``verdict``; ``arbitration_id`` as received (``None`` if it was not an integer);
-    ``wheel`` 1-4 for a MotorTelemetry or MotorThermal identifier, else ``None``; ``sample`` the decoded value
-    for accepted frames only (``None`` for every rejected frame); ``lost`` the number of frames
-    missing before this one (non-zero only with OK_SOME_LOST).
+    ``wheel`` 1-4 for a MotorTelemetry or MotorThermal identifier, else ``None``; ``sample``
+    the decoded value for accepted frames only (``None`` for every rejected frame); ``lost``
+    the number of frames missing before this one (non-zero only with OK_SOME_LOST).
     """
 
     verdict: Verdict

@@ -350,6 +350,8 @@ class StreamMonitor:
             reason, detail = IntegrityReason.TOO_MANY_FRAMES, bucket
         implausible = False
         sample = result.sample if result.accepted else None
+        if not isinstance(sample, MotorSample | ThermalSample):
+            sample = None
         if isinstance(sample, MotorSample):
             why = self._plausible.motor(sample.current_a, sample.speed_rad_s, sample.voltage_v)
         elif isinstance(sample, ThermalSample):
