@@ -2,14 +2,19 @@
 
 ::
 
-    rover-hil inject --wheel 2 --model B --ratio 0.3 [--ramp 5]
+    rover-hil inject --wheel 2 --model B --ratio 0.3 [--ramp 5] [--add]
     rover-hil clear [--wheel 2]
     rover-hil status [--json]
 
+``inject`` replaces the wheel's present short; ``--add`` stacks the new one on top.
+
 Common options: ``--rover ID`` (default ``rover1``), ``--zenoh-port`` (the emulator's listen
 port, default 7450), ``--zenoh-user``/``--zenoh-password`` or ``--zenoh-credentials FILE``
-(one ``user:password`` line; keeps the password out of the process list), ``--timeout S``
-(default 2.5: the whole exchange, connecting included, is bounded by it), ``--json``.
+(one ``user:password`` line, mode 600; keeps the password out of the process list),
+``--timeout S`` (default 2.5: the whole exchange, connecting included, is bounded by it),
+``--json``. With no credential option, the session credential of the emulator on that port
+(written by ``rover-hil emulate`` for its user, see :mod:`protocols.zenoh_config`) is used
+when there is one.
 
 Exit codes: 0 done; 1 the emulator refused the request (its message is printed) or answered
 something unreadable; 2 the command line is invalid (checked locally before any network
@@ -44,12 +49,14 @@ from protocols.control import (
     request_to_json,
 )
 from protocols.keys import DEFAULT_ROVER_ID, KeyExprError, RoverKeys
+from protocols.private_files import PrivateFileError, check_private_file
 from protocols.zenoh_config import (
     EMULATOR_PORT,
     UserPassword,
     ZenohSetupError,
     check_port,
     endpoint,
+    find_session_credentials,
     loopback_config,
     no_peer_message,
     open_session,
@@ -199,6 +206,9 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
         parser.add_argument("--ramp", dest="ramp_s", type=_float_or_text, default=0.0,
                             metavar="S", help="grow linearly over S s of simulated time "
                                               "(default 0: abrupt)")
+        parser.add_argument("--add", action="store_true",
+                            help="add this short to the wheel's present one(s) instead of "
+                                 "replacing them")
     elif verb == "clear":
         parser.add_argument("--wheel", type=_int_or_text, default=None, metavar="N",
                             help="wheel 1-4 to clear (default: every wheel)")
@@ -225,25 +235,44 @@ def request_from_args(args: argparse.Namespace) -> ControlRequest:
         model = args.model
         if isinstance(model, str) and model in ("a", "b"):
             model = model.upper()
-        return request_from_dict({"op": "inject", "wheel": args.wheel, "model": model,
-                                  "ratio": args.ratio, "ramp_s": args.ramp_s})
+        try:
+            return request_from_dict({"op": "inject", "wheel": args.wheel, "model": model,
+                                      "ratio": args.ratio, "ramp_s": args.ramp_s,
+                                      "add": bool(getattr(args, "add", False))})
+        except ControlError as exc:
+            raise ControlError(_option_names(str(exc))) from None
     if verb == "clear":
-        return request_from_dict({"op": "clear", "wheel": args.wheel})
+        try:
+            return request_from_dict({"op": "clear", "wheel": args.wheel})
+        except ControlError as exc:
+            raise ControlError(_option_names(str(exc))) from None
     if verb == "status":
         return StatusRequest()
     raise ControlError(f"unknown control verb {verb!r}")
 
 
+#: the schema's field names -> this command line's options, for error messages
+_OPTION_NAMES = {"wheel": "--wheel", "model": "--model", "ratio": "--ratio", "ramp_s": "--ramp"}
+
+
+def _option_names(message: str) -> str:
+    """A schema error in the words of this command line (``--ramp must ...``)."""
+    head, sep, rest = message.partition(" must ")
+    return f"{_OPTION_NAMES.get(head, head)}{sep}{rest}" if sep else message
+
+
 def auth_from_args(args: argparse.Namespace) -> UserPassword | None:
-    """Credentials from ``--zenoh-user``/``--zenoh-password`` or ``--zenoh-credentials``."""
+    """Credentials from ``--zenoh-user``/``--zenoh-password`` or ``--zenoh-credentials``;
+    with neither, the session credential of the emulator on ``--zenoh-port``, if any."""
     user, password, path = args.zenoh_user, args.zenoh_password, args.zenoh_credentials
     if path is not None:
         if user is not None or password is not None:
             raise ZenohSetupError("give --zenoh-credentials or --zenoh-user/--zenoh-password, "
                                   "not both")
+        check_private_file(path, "credentials file")
         return read_credentials_file(path)
     if user is None and password is None:
-        return None
+        return find_session_credentials(args.zenoh_port)
     if user is None or password is None:
         raise ZenohSetupError("give both --zenoh-user and --zenoh-password")
     return UserPassword(user, password)
@@ -274,12 +303,12 @@ def run(args: argparse.Namespace) -> int:
     """Carry out ``inject``, ``clear`` or ``status``; return the exit code."""
     try:
         request = request_from_args(args)
+        check_port(args.zenoh_port)
         auth = auth_from_args(args)
         RoverKeys(args.rover)
-        check_port(args.zenoh_port)
         if not (math.isfinite(args.timeout_s) and args.timeout_s > 0):
             raise ControlError(f"timeout must be a number > 0, got {args.timeout_s!r}")
-    except (ControlError, KeyExprError, ZenohSetupError) as exc:
+    except (ControlError, KeyExprError, ZenohSetupError, PrivateFileError) as exc:
         _error(str(exc))
         return EXIT_USAGE
     try:

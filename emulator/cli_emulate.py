@@ -4,8 +4,15 @@ Runs the rover twin (:class:`emulator.runtime.EmulatorCore`) paced against the w
 (``--speed X`` runs X times faster; ``--speed 0`` as fast as it can), sends every frame on a
 python-can bus (default: loopback ``udp_multicast``), records them with ``--log FILE`` in any
 python-can format chosen by extension, and takes fault injection while it runs over zenoh
-(``rover-hil inject/clear/status``) and, when enabled, MAVLink ``MAV_CMD_INJECT_FAILURE``.
-SIGINT and SIGTERM stop it cleanly: the log is flushed and closed, the exit code is 0.
+(``rover-hil inject/clear/status``) and, when enabled, MAVLink ``MAV_CMD_INJECT_FAILURE``;
+both go through :meth:`EmulatorCore.handle`. SIGINT and SIGTERM stop it cleanly: the log is
+flushed and closed, the exit code is 0.
+
+The zenoh control channel is closed by default: the emulator makes a random credential for
+the session (:func:`protocols.zenoh_config.create_session_credentials`), which ``rover-hil
+inject/clear/status`` of the same user find on their own, and removes it on exit.
+``--zenoh-users FILE`` names the accepted users instead; ``--zenoh-insecure`` opens the channel
+to every local account, and says so. Key and users files others may read are refused.
 """
 
 from __future__ import annotations
@@ -13,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import sys
 import time
@@ -23,7 +31,14 @@ from typing import Any
 import numpy as np
 
 from emulator.errors import EmulatorError, ParameterError
-from emulator.faults import Fault, ShortCircuitFault, fault_from_mapping, parse_fault_spec
+from emulator.faults import (
+    MAX_SCENARIO_BYTES,
+    MAX_SCENARIO_FAULTS,
+    Fault,
+    ShortCircuitFault,
+    faults_from_scenario,
+    parse_fault_spec,
+)
 from emulator.mission import resolve_mission
 from emulator.runtime import EmulatorCore, OutFrame, check_rate
 from emulator.sensors import SensorNoise
@@ -81,8 +96,11 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
                         help=f"port of the zenoh control endpoint on 127.0.0.1 "
                              f"(default {EMULATOR_PORT})")
     parser.add_argument("--zenoh-users", type=Path, default=None, metavar="FILE",
-                        help="require zenoh user/password authentication: a file of "
-                             "user:password lines that may connect")
+                        help="accept these zenoh users: a file of user:password lines (mode "
+                             "600) instead of the session credential made at start")
+    parser.add_argument("--zenoh-insecure", action="store_true",
+                        help="accept fault injection from every local account (no "
+                             "credential; unsafe on a shared machine)")
     parser.add_argument("--no-control", action="store_true",
                         help="no zenoh control channel (scheduled faults only)")
     parser.add_argument("--mavlink-inject", default=None, metavar="URL",
@@ -95,25 +113,35 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
     parser.add_argument("--quiet", action="store_true", help="no status line")
 
 
+def read_scenario(path: Path) -> list[Fault]:
+    """The faults of a scenario file, read at most :data:`MAX_SCENARIO_BYTES` of it."""
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(MAX_SCENARIO_BYTES + 1)
+    except OSError as exc:
+        raise EmulatorError(f"cannot read scenario {path}: {exc.strerror or exc}") from None
+    if len(raw) > MAX_SCENARIO_BYTES:
+        raise ParameterError(f"scenario {path} is larger than {MAX_SCENARIO_BYTES // 1024} KiB")
+    try:
+        data = json.loads(raw)
+    except (ValueError, RecursionError) as exc:
+        raise ParameterError(f"scenario {path} is not JSON: {exc}") from None
+    return faults_from_scenario(data, f"scenario {path}")
+
+
 def _faults(args: argparse.Namespace) -> list[Fault]:
-    faults = [parse_fault_spec(spec) for spec in args.fault]
-    if args.scenario is not None:
+    if len(args.fault) > MAX_SCENARIO_FAULTS:
+        raise ParameterError(f"at most {MAX_SCENARIO_FAULTS} --fault options")
+    faults = []
+    for spec in args.fault:
         try:
-            data = json.loads(args.scenario.read_text())
-        except OSError as exc:
-            raise EmulatorError(f"cannot read scenario {args.scenario}: {exc.strerror}") from None
-        except ValueError as exc:
-            raise ParameterError(f"scenario {args.scenario} is not JSON: {exc}") from None
-        entries = data.get("faults") if isinstance(data, dict) else data
-        if not isinstance(entries, list):
-            raise ParameterError(f"scenario {args.scenario}: expected a list of faults")
-        for k, entry in enumerate(entries):
-            if not isinstance(entry, dict):
-                raise ParameterError(f"scenario {args.scenario}: fault {k} is not an object")
-            try:
-                faults.append(fault_from_mapping(entry))
-            except ParameterError as exc:
-                raise ParameterError(f"scenario {args.scenario}: fault {k}: {exc}") from None
+            faults.append(parse_fault_spec(spec))
+        except ParameterError as exc:
+            raise ParameterError(f"--fault {spec}: {exc}") from None
+    if args.scenario is not None:
+        faults.extend(read_scenario(args.scenario))
+        if len(faults) > MAX_SCENARIO_FAULTS:
+            raise ParameterError(f"{len(faults)} faults in all, at most {MAX_SCENARIO_FAULTS}")
     return faults
 
 
@@ -129,6 +157,18 @@ def _check(args: argparse.Namespace) -> None:
                              f"use one of {' '.join(LOG_SUFFIXES)}")
     if args.mavlink_inject and args.mavlink_key is None and not args.mavlink_insecure:
         raise ParameterError("--mavlink-inject needs --mavlink-key (or --mavlink-insecure)")
+    for flag in ("mavlink_key", "mavlink_insecure"):
+        if getattr(args, flag) and not args.mavlink_inject:
+            raise ParameterError(f"--{flag.replace('_', '-')} needs --mavlink-inject URL")
+    if args.zenoh_users is not None and args.zenoh_insecure:
+        raise ParameterError("give --zenoh-users or --zenoh-insecure, not both")
+    if args.no_control and (args.zenoh_users is not None or args.zenoh_insecure):
+        raise ParameterError("--no-control opens no zenoh channel: drop --zenoh-users and "
+                             "--zenoh-insecure")
+    if args.zenoh_users is not None:
+        from protocols.private_files import check_private_file
+
+        check_private_file(args.zenoh_users, "zenoh users file")
 
 
 def build_core(args: argparse.Namespace) -> EmulatorCore:
@@ -160,7 +200,37 @@ class _Outputs:
                 raise EmulatorError(f"cannot record to {args.log}: {exc}") from None
         self.sent = 0
         self.send_errors = 0
+        #: frames read back from the bus and discarded (our own, on udp_multicast)
+        self.drained = 0
+        self._drain_sock = _raw_socket(self.bus)
         self._closed = False
+
+    def drain(self, limit: int = 100_000) -> int:
+        """Discard what the bus received (the emulator reads nothing from it), so the kernel
+        buffer never overflows. udp_multicast delivers every sender's frames back to it; there
+        the datagrams are read raw, without decoding. Returns the number discarded."""
+        import socket
+
+        done = 0
+        if self._drain_sock is not None:
+            while done < limit:
+                try:
+                    self._drain_sock.recv(65535, socket.MSG_DONTWAIT)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    break
+                done += 1
+        else:
+            while done < limit:
+                try:
+                    if self.bus.recv(timeout=0) is None:
+                        break
+                except Exception:  # a malformed frame: discarded as well
+                    pass
+                done += 1
+        self.drained += done
+        return done
 
     def send(self, frames: list[OutFrame], t0_wall: float, speed: float) -> None:
         from protocols.bus import frame_message
@@ -186,7 +256,21 @@ class _Outputs:
             if self.writer is not None:
                 self.writer.stop()
         finally:
+            if self._drain_sock is not None:
+                self._drain_sock.close()
             self.bus.shutdown()
+
+
+def _raw_socket(bus: Any) -> Any:
+    """A duplicate of a udp_multicast bus's socket, for draining; ``None`` for other buses."""
+    import socket
+
+    if type(bus).__name__ != "UdpMulticastBus":
+        return None
+    try:
+        return socket.socket(fileno=os.dup(bus.fileno()))
+    except (OSError, NotImplementedError):
+        return None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -197,14 +281,10 @@ def run(args: argparse.Namespace) -> int:
     outputs = _Outputs(args)
     control = None
     mav_inject = None
+    session_credential: Any = None
     try:
         if not args.no_control:
-            from emulator.control_server import ControlServer
-            from protocols.zenoh_config import loopback_config
-
-            config = loopback_config(listen_port=args.zenoh_port,
-                                     usrpwd_dictionary_file=args.zenoh_users)
-            control = ControlServer(args.rover, config)
+            control, session_credential = _open_control(args)
         if args.mavlink_inject:
             mav_inject = _open_mavlink_inject(args)
         _loop(args, core, outputs, control, mav_inject, stop)
@@ -212,6 +292,10 @@ def run(args: argparse.Namespace) -> int:
         core.stopping = True
         if control is not None:
             control.close()
+        if session_credential is not None:
+            from protocols.zenoh_config import remove_session_credentials
+
+            remove_session_credentials(*session_credential)
         if mav_inject is not None:
             mav_inject.close()
         outputs.close()
@@ -224,6 +308,38 @@ def run(args: argparse.Namespace) -> int:
               + (f", {outputs.send_errors} send errors" if outputs.send_errors else "")
               + (f", log {args.log}" if args.log else ""), file=sys.stderr)
     return 0
+
+
+def _open_control(args: argparse.Namespace) -> tuple[Any, Any]:
+    """The zenoh control server and, unless told otherwise, its session credential."""
+    from emulator.control_server import ControlServer
+    from protocols.zenoh_config import (
+        check_port,
+        create_session_credentials,
+        loopback_config,
+        remove_session_credentials,
+    )
+
+    port = check_port(args.zenoh_port)
+    credential = None
+    dictionary = args.zenoh_users
+    if args.zenoh_users is None and not args.zenoh_insecure:
+        credential = create_session_credentials(port)
+        dictionary = credential[0]
+    try:
+        control = ControlServer(args.rover, loopback_config(listen_port=port,
+                                                            usrpwd_dictionary_file=dictionary))
+    except BaseException:
+        if credential is not None:
+            remove_session_credentials(*credential)
+        raise
+    if args.zenoh_insecure:
+        print(f"warning: --zenoh-insecure: any local account can inject faults on "
+              f"tcp/127.0.0.1:{port}", file=sys.stderr)
+    elif credential is not None and not args.quiet:
+        print(f"control: tcp/127.0.0.1:{port}, session credential {credential[0]}",
+              file=sys.stderr)
+    return control, credential
 
 
 def _open_mavlink_inject(args: argparse.Namespace) -> Any:
@@ -240,6 +356,7 @@ def _loop(args: argparse.Namespace, core: EmulatorCore, outputs: _Outputs, contr
     t0_wall = time.time()
     t0_mono = time.monotonic()
     last_status = 0.0
+    printer = StatusPrinter(sys.stderr)
     chunk_s = 0.02  # as fast as possible: simulate this much per iteration
     while not stop.requested and core.t_s < duration - 1e-9:
         if speed > 0:
@@ -253,36 +370,43 @@ def _loop(args: argparse.Namespace, core: EmulatorCore, outputs: _Outputs, contr
             target = min(core.t_s + chunk_s, duration)
         frames = core.advance_to(target)
         outputs.send(frames, t0_wall, speed)
+        outputs.drain()
         if control is not None:
             control.poll(core.handle)
         if mav_inject is not None:
-            mav_inject.poll(lambda w, m, r: _mav_handle(core, w, m, r))
+            mav_inject.poll(core.handle)
         now = time.monotonic()
         if not args.quiet and now - last_status >= 0.5:
             last_status = now
-            _status_line(core, outputs)
+            printer(status_line(core, outputs.sent))
 
 
-def _mav_handle(core: EmulatorCore, wheel: int, model: Any, ratio: float | None
-                ) -> tuple[bool, str]:
-    try:
-        if model is None:
-            core.sim.clear_faults(None if wheel == 0 else wheel)
-            return True, f"cleared {'all wheels' if wheel == 0 else f'wheel {wheel}'}"
-        wheels = (1, 2, 3, 4) if wheel == 0 else (wheel,)
-        for w in wheels:
-            core.inject(w, str(getattr(model, "value", model)), float(ratio or 0.0))
-        return True, f"injected model {getattr(model, 'value', model)} ratio {ratio or 0.0:.3f}"
-    except ParameterError as exc:
-        return False, str(exc)
-
-
-def _status_line(core: EmulatorCore, outputs: _Outputs) -> None:
+def status_line(core: EmulatorCore, sent: int) -> str:
+    """The one-line live status: time, position, currents, faults, frames sent."""
     sim = core.sim
     faults = ", ".join(f"W{f.wheel} {f.model.value} {f.ratio_at(core.t_s):.2f}"
                        if isinstance(f, ShortCircuitFault) else f"W{f.wheel} other"
                        for f in sim.faults) or "none"
     currents = " ".join(f"{i:5.3f}" for i in sim.current_a)
-    line = (f"\rt={core.t_s:7.2f} s  x={sim.x_m:6.2f} y={sim.y_m:5.2f}  I[A]={currents}  "
-            f"faults: {faults}  sent {outputs.sent}")
-    print(line, end="", file=sys.stderr, flush=True)
+    return (f"t={core.t_s:7.2f} s  x={sim.x_m:6.2f} y={sim.y_m:5.2f}  I[A]={currents}  "
+            f"faults: {faults}  sent {sent}")
+
+
+class StatusPrinter:
+    """Rewrites one terminal line in place: ``\\r`` + text + erase-to-end-of-line on a tty, or
+    spaces over what is left of a longer previous line elsewhere (no stale characters)."""
+
+    def __init__(self, stream: Any, is_tty: bool | None = None) -> None:
+        self.stream = stream
+        self.is_tty = bool(stream.isatty()) if is_tty is None else is_tty
+        self._last_len = 0
+
+    def __call__(self, text: str) -> None:
+        if self.is_tty:
+            out = f"\r{text}\x1b[K"
+        else:
+            out = "\r" + text.ljust(self._last_len)
+        self._last_len = len(text)
+        self.stream.write(out)
+        self.stream.flush()
+

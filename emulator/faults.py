@@ -23,15 +23,19 @@ from enum import Enum
 from typing import Any
 
 from emulator.errors import ParameterError
+from protocols.control import MAX_TIME_S
+from protocols.domain import WHEELS as WHEELS
+from protocols.domain import ShortModel, is_wheel
 
-WHEELS = (1, 2, 3, 4)
-
-
-class FaultModel(Enum):
-    """The two short-circuit models of the paper."""
-
-    A = "A"  # R, L scale by (1 - delta)
-    B = "B"  # also Ke, Kt by (1 - delta)^2
+#: the short-circuit model, defined once in :mod:`protocols.domain` (old name kept)
+FaultModel = ShortModel
+#: largest extra viscous friction a fault may add (N m s/rad; the motor's own b is 0.008)
+MAX_EXTRA_FRICTION_NM_S_RAD = 10.0
+#: largest sensor bias magnitude, in the signal's unit (A, rad/s or V)
+MAX_SENSOR_VALUE = 1000.0
+#: scenario limits: faults per scenario (file and --fault options together) and file size
+MAX_SCENARIO_FAULTS = 1000
+MAX_SCENARIO_BYTES = 1 << 20
 
 
 class SensorSignal(Enum):
@@ -84,8 +88,8 @@ class Schedule:
 
 
 def _check_wheel(wheel: int) -> None:
-    if wheel not in WHEELS:
-        raise ParameterError(f"wheel must be one of 1, 2, 3, 4, got {wheel!r}")
+    if not is_wheel(wheel):
+        raise ParameterError(f"wheel must be an integer 1-4, got {wheel!r}")
 
 
 def check_ratio(ratio: float) -> float:
@@ -190,59 +194,123 @@ def motor_scales(faults: Iterable[Fault], wheel: int, t_s: float) -> MotorScales
 # ---------------------------------------------------------------------------------------------
 # Text forms: ``wheel=2,model=B,ratio=0.3,at=5,ramp=0`` on the command line; dicts in scenarios.
 
+_KINDS = ("short_circuit", "friction", "sensor_bias", "sensor_stuck", "sensor_dropout")
+
+
+def _wheel_value(value: object) -> int:
+    """A wheel from JSON (an int, never a bool or float) or from spec text (``"2"``)."""
+    if isinstance(value, str) and value.strip() in ("1", "2", "3", "4"):
+        return int(value.strip())
+    if is_wheel(value):
+        return int(value)  # type: ignore[call-overload]
+    raise ParameterError(f"wheel must be an integer 1-4, got {value!r}")
+
+
+def _number(name: str, value: object, lo: float, hi: float, *, lo_open: bool = False,
+            hi_open: bool = False) -> float:
+    """``value`` (a JSON number or spec text) as a finite float within the given bounds."""
+    number: float | None
+    if isinstance(value, str):
+        try:
+            number = float(value)
+        except ValueError:
+            number = None
+    elif isinstance(value, bool) or not isinstance(value, (int, float)):
+        number = None
+    else:
+        try:
+            number = float(value)
+        except OverflowError:
+            number = None
+    low_ok = number is not None and (number > lo if lo_open else number >= lo)
+    high_ok = number is not None and (number < hi if hi_open else number <= hi)
+    if number is None or not math.isfinite(number) or not (low_ok and high_ok):
+        interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+        raise ParameterError(f"{name} must be a number in {interval}, got {value!r}")
+    return number
+
+
+def _choice(name: str, value: object, choices: Iterable[str]) -> str:
+    options = tuple(choices)
+    if isinstance(value, str) and value in options:
+        return value
+    raise ParameterError(f"{name} must be one of {', '.join(options)}, got {value!r}")
+
+
 def fault_from_mapping(spec: Mapping[str, Any]) -> Fault:
     """Build a fault from a mapping (a parsed ``--fault`` spec or one scenario entry).
 
-    Keys: ``wheel`` (1-4); ``kind`` (``short_circuit`` default, ``friction``,
+    Keys: ``wheel`` (an integer 1-4); ``kind`` (``short_circuit`` default, ``friction``,
     ``sensor_bias``, ``sensor_stuck``, ``sensor_dropout``); for shorts ``model`` (A|B) and
-    ``ratio``; for friction ``extra`` (N m s/rad); for sensors ``signal`` and ``value``;
-    schedule keys ``at`` (s), ``ramp`` (s), ``period`` (s), ``duty``, ``until`` (s).
+    ``ratio`` in [0, 1); for friction ``extra`` in [0, 10] N m s/rad; for sensors ``signal``
+    (current, speed, voltage) and ``value`` in [-1000, 1000] of the signal's unit; schedule
+    keys ``at`` and ``ramp`` and ``period`` in [0, 1e6] s, ``duty`` in (0, 1], ``until`` in
+    [at, 1e6] s. Values are JSON numbers or, from the command line, text; booleans and
+    fractional wheels are refused. Errors name the keys as written here.
     """
     spec = dict(spec)
-    try:
-        wheel = int(spec.pop("wheel"))
-    except KeyError:
-        raise ParameterError("a fault needs wheel=1..4") from None
-    except (TypeError, ValueError):
-        raise ParameterError("wheel must be an integer 1..4") from None
-    kind = str(spec.pop("kind", "short_circuit"))
-    try:
-        schedule = Schedule(
-            onset_s=float(spec.pop("at", 0.0)),
-            ramp_s=float(spec.pop("ramp", 0.0)),
-            period_s=float(spec.pop("period", 0.0)),
-            duty=float(spec.pop("duty", 1.0)),
-            end_s=None if spec.get("until") is None else float(spec.pop("until")),
-        )
-        spec.pop("until", None)
-        if kind == "short_circuit":
-            model_text = str(spec.pop("model", "")).upper()
-            if model_text not in ("A", "B"):
-                raise ParameterError(f"model must be A or B, got {model_text or 'nothing'!r}")
-            if "ratio" not in spec:
-                raise ParameterError("a short-circuit fault needs ratio=0..1")
-            fault: Fault = ShortCircuitFault(
-                wheel, FaultModel(model_text), float(spec.pop("ratio")), schedule
-            )
-        elif kind == "friction":
-            fault = FrictionFault(wheel, float(spec.pop("extra")), schedule)
-        elif kind.startswith("sensor_"):
-            fault = SensorFault(
-                wheel,
-                SensorSignal(str(spec.pop("signal"))),
-                SensorFaultKind(kind.removeprefix("sensor_")),
-                float(spec.pop("value", 0.0)),
-                schedule,
-            )
-        else:
-            raise ParameterError(f"unknown fault kind {kind!r}")
-    except (TypeError, ValueError, KeyError) as exc:
-        if isinstance(exc, ParameterError):
-            raise
-        raise ParameterError(f"bad fault description: {exc}") from None
+    if "wheel" not in spec:
+        raise ParameterError("a fault needs wheel=1..4")
+    wheel = _wheel_value(spec.pop("wheel"))
+    kind = _choice("kind", spec.pop("kind", "short_circuit"), _KINDS)
+    at = _number("at", spec.pop("at", 0.0), 0.0, MAX_TIME_S)
+    until_value = spec.pop("until", None)
+    schedule = Schedule(
+        onset_s=at,
+        ramp_s=_number("ramp", spec.pop("ramp", 0.0), 0.0, MAX_TIME_S),
+        period_s=_number("period", spec.pop("period", 0.0), 0.0, MAX_TIME_S),
+        duty=_number("duty", spec.pop("duty", 1.0), 0.0, 1.0, lo_open=True),
+        end_s=None if until_value is None else _number("until", until_value, at, MAX_TIME_S),
+    )
+    fault: Fault
+    if kind == "short_circuit":
+        model = spec.pop("model", None)
+        if isinstance(model, str):
+            model = model.upper()
+        model_text = _choice("model", model, ("A", "B"))
+        if "ratio" not in spec:
+            raise ParameterError("a short-circuit fault needs ratio=0..1")
+        ratio = _number("ratio", spec.pop("ratio"), 0.0, 1.0, hi_open=True)
+        fault = ShortCircuitFault(wheel, FaultModel(model_text), ratio, schedule)
+    elif kind == "friction":
+        if "extra" not in spec:
+            raise ParameterError("a friction fault needs extra=N_M_S_RAD")
+        extra = _number("extra", spec.pop("extra"), 0.0, MAX_EXTRA_FRICTION_NM_S_RAD)
+        fault = FrictionFault(wheel, extra, schedule)
+    else:
+        if "signal" not in spec:
+            raise ParameterError(f"a {kind} fault needs signal=current|speed|voltage")
+        signal = _choice("signal", spec.pop("signal"), (s.value for s in SensorSignal))
+        fault = SensorFault(wheel, SensorSignal(signal),
+                            SensorFaultKind(kind.removeprefix("sensor_")),
+                            _number("value", spec.pop("value", 0.0), -MAX_SENSOR_VALUE,
+                                    MAX_SENSOR_VALUE), schedule)
     if spec:
-        raise ParameterError(f"unknown fault field(s): {', '.join(sorted(spec))}")
+        raise ParameterError(f"unknown fault field(s): {', '.join(sorted(map(str, spec)))}")
     return fault
+
+
+def faults_from_scenario(data: object, source: str = "scenario") -> list[Fault]:
+    """The faults of a parsed scenario: ``{"faults": [mapping, ...]}`` or a bare list.
+
+    At most :data:`MAX_SCENARIO_FAULTS`; errors name the entry (``scenario s.json: fault 3:
+    at must be ...``).
+    """
+    entries = data.get("faults") if isinstance(data, dict) else data
+    if not isinstance(entries, list):
+        raise ParameterError(f"{source}: expected a list of faults")
+    if len(entries) > MAX_SCENARIO_FAULTS:
+        raise ParameterError(f"{source}: {len(entries)} faults, at most "
+                             f"{MAX_SCENARIO_FAULTS} allowed")
+    faults = []
+    for k, entry in enumerate(entries):
+        if not isinstance(entry, dict):
+            raise ParameterError(f"{source}: fault {k} is not an object")
+        try:
+            faults.append(fault_from_mapping(entry))
+        except ParameterError as exc:
+            raise ParameterError(f"{source}: fault {k}: {exc}") from None
+    return faults
 
 
 def parse_fault_spec(text: str) -> Fault:

@@ -177,4 +177,7 @@ def resolve_mission(name_or_path: str | Path) -> Mission:
     text = str(name_or_path)
     if not text.endswith(".json") and text in builtin_missions():
         return builtin_mission(text)
+    if not Path(text).exists():
+        raise ParameterError(f"no mission {text!r}: not a file, and not a built-in mission "
+                             f"({', '.join(builtin_missions())})")
     return load_mission(name_or_path)

@@ -168,10 +168,18 @@ class EmulatorCore:
         """Add a fault now (its schedule counts in simulated time)."""
         self.sim.add_fault(fault)
 
-    def inject(self, wheel: int, model: str, ratio: float, ramp_s: float = 0.0) -> Fault:
-        """Start a short on ``wheel`` at the current simulated time."""
+    def inject(self, wheel: int, model: str, ratio: float, ramp_s: float = 0.0, *,
+               add: bool = False, period_s: float = 0.0, duty: float = 1.0) -> Fault:
+        """Start a short on ``wheel`` at the current simulated time.
+
+        It replaces the wheel's shorts (other fault kinds stay) unless ``add``; ``period_s``
+        > 0 makes it intermittent (on for ``duty`` of each period).
+        """
         fault = ShortCircuitFault(wheel, FaultModel(model), ratio,
-                                  Schedule(onset_s=self.sim.t_s, ramp_s=ramp_s))
+                                  Schedule(onset_s=self.sim.t_s, ramp_s=ramp_s,
+                                           period_s=period_s, duty=duty))
+        if not add:
+            self.sim.remove_shorts(wheel)
         self.sim.add_fault(fault)
         return fault
 
@@ -188,11 +196,17 @@ class EmulatorCore:
         """Answer one control request (called from the process loop, never concurrently)."""
         try:
             if isinstance(request, InjectRequest):
+                before = sum(isinstance(f, ShortCircuitFault) and f.wheel == request.wheel
+                             for f in self.sim.faults)
                 fault = self.inject(request.wheel, request.model.value, request.ratio,
-                                    request.ramp_s)
+                                    request.ramp_s, add=request.add,
+                                    period_s=request.period_s, duty=request.duty)
+                how = ("added to the present short(s)" if request.add and before
+                       else "replacing the present short" if before else "")
                 return ControlReply.success(
                     f"injected wheel {fault.wheel} model {request.model.value} ratio "
-                    f"{request.ratio:.3f} at t={self.sim.t_s:.3f} s", self.status())
+                    f"{request.ratio:.3f} at t={self.sim.t_s:.3f} s"
+                    + (f", {how}" if how else ""), self.status())
             if isinstance(request, ClearRequest):
                 before = len(self.sim.faults)
                 self.sim.clear_faults(request.wheel)

@@ -478,6 +478,17 @@ class BatchRoverSim:
             self._armed[i] = [(w, f) for w, f in self._armed[i] if f.wheel != wheel]
         self._evaluate([i])
 
+    def remove_shorts(self, rover_index: int, wheel: int) -> int:
+        """Remove the active short-circuit faults of ``wheel`` (other kinds stay); return how
+        many were removed."""
+        i = self._check_rover(rover_index)
+        kept = [f for f in self._faults[i]
+                if not (f.wheel == wheel and isinstance(f, ShortCircuitFault))]
+        removed = len(self._faults[i]) - len(kept)
+        self._faults[i] = kept
+        self._evaluate([i])
+        return removed
+
     def add_load(self, rover_index: int, load: LoadDisturbance) -> None:
         """Add a scheduled per-wheel load disturbance to a rover now."""
         i = self._check_rover(rover_index)
@@ -1062,6 +1073,9 @@ class RoverSim:
 
     def clear_faults(self, wheel: int | None = None) -> None:
         self.batch.clear_faults(0, wheel)
+
+    def remove_shorts(self, wheel: int) -> int:
+        return self.batch.remove_shorts(0, wheel)
 
     def add_load(self, load: LoadDisturbance) -> None:
         self.batch.add_load(0, load)

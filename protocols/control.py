@@ -5,8 +5,12 @@ emulator answers with one reply. Requests (field ``op`` chooses the kind):
 
 ``{"op": "inject", "wheel": 2, "model": "B", "ratio": 0.3, "ramp_s": 0.0}``
     start a winding short on ``wheel`` (1-4) now: Model ``A`` or ``B``, shorted fraction
-    ``ratio`` in [0, 1), growing linearly over ``ramp_s`` >= 0 seconds of simulated time
-    (``ramp_s`` is optional, default 0: abrupt).
+    ``ratio`` in [0, 1), growing linearly over ``ramp_s`` seconds of simulated time, 0 to
+    :data:`MAX_TIME_S` (``ramp_s`` is optional, default 0: abrupt). The new short *replaces*
+    any short the wheel already has, unless ``"add": true`` stacks it on top. Optional
+    ``"period_s": P, "duty": D`` make it intermittent: active for the first ``D`` (0 < D <= 1)
+    of every ``P`` seconds (0 < P <= :data:`MAX_TIME_S`; ``period_s`` 0, the default, means
+    always on).
 ``{"op": "clear", "wheel": 2}``
     remove the faults of ``wheel``; ``"wheel": null`` (or no ``wheel``) clears all wheels.
 ``{"op": "status"}``
@@ -33,9 +37,13 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any, ClassVar
 
+from protocols.domain import WHEELS as WHEELS
+from protocols.domain import ShortModel
 from protocols.errors import ProtocolError
 
-WHEELS = (1, 2, 3, 4)
+#: the longest time (onset, ramp, period) any fault description may give, in seconds of
+#: simulated time (about 11.6 days): far beyond any run, small enough for exact arithmetic
+MAX_TIME_S = 1.0e6
 
 
 class ControlError(ProtocolError, ValueError):
@@ -50,11 +58,8 @@ class ControlOp(Enum):
     STATUS = "status"
 
 
-class ShortCircuitModel(Enum):
-    """The paper's two winding-short models (see ``emulator.faults.FaultModel``)."""
-
-    A = "A"  # R, L scale by (1 - delta)
-    B = "B"  # also Ke, Kt by (1 - delta)^2
+#: the short-circuit model, defined once in :mod:`protocols.domain` (old name kept)
+ShortCircuitModel = ShortModel
 
 
 # ---------------------------------------------------------------------------------------------
@@ -102,6 +107,29 @@ def _check_nonneg(name: str, value: object) -> float:
     return number
 
 
+def check_time(name: str, value: object) -> float:
+    """Return ``value`` as a float if it is a finite number of seconds in [0, MAX_TIME_S]."""
+    number = _as_float(value)
+    if number is None or not 0.0 <= number <= MAX_TIME_S:
+        raise ControlError(f"{name} must be a number of seconds in [0, {MAX_TIME_S:g}], "
+                           f"got {value!r}")
+    return number
+
+
+def check_duty(value: object) -> float:
+    """Return ``value`` as a float if it is a duty fraction in (0, 1]."""
+    number = _as_float(value)
+    if number is None or not 0.0 < number <= 1.0:
+        raise ControlError(f"duty must be in (0, 1], got {value!r}")
+    return number
+
+
+def _check_bool(name: str, value: object) -> bool:
+    if not isinstance(value, bool):
+        raise ControlError(f"{name} must be true or false, got {value!r}")
+    return value
+
+
 def _check_finite(name: str, value: object) -> float:
     number = _as_float(value)
     if number is None:
@@ -120,12 +148,19 @@ def _check_str(name: str, value: object) -> str:
 
 @dataclass(frozen=True)
 class InjectRequest:
-    """Start a short on ``wheel`` now, ``ratio`` of the turns, reached after ``ramp_s`` s."""
+    """Start a short on ``wheel`` now, ``ratio`` of the turns, reached after ``ramp_s`` s.
+
+    The short replaces the wheel's present shorts unless ``add``. ``period_s`` > 0 makes it
+    intermittent: on for the first ``duty`` fraction of every ``period_s`` seconds.
+    """
 
     wheel: int
     model: ShortCircuitModel
     ratio: float
     ramp_s: float = 0.0
+    add: bool = False
+    period_s: float = 0.0
+    duty: float = 1.0
     op: ClassVar[ControlOp] = ControlOp.INJECT
 
     def __post_init__(self) -> None:
@@ -133,7 +168,10 @@ class InjectRequest:
         if not isinstance(self.model, ShortCircuitModel):
             raise ControlError(f"model must be A or B, got {self.model!r}")
         object.__setattr__(self, "ratio", check_ratio(self.ratio))
-        object.__setattr__(self, "ramp_s", _check_nonneg("ramp_s", self.ramp_s))
+        object.__setattr__(self, "ramp_s", check_time("ramp_s", self.ramp_s))
+        _check_bool("add", self.add)
+        object.__setattr__(self, "period_s", check_time("period_s", self.period_s))
+        object.__setattr__(self, "duty", check_duty(self.duty))
 
 
 @dataclass(frozen=True)
@@ -161,8 +199,11 @@ ControlRequest = InjectRequest | ClearRequest | StatusRequest
 def describe_request(request: ControlRequest) -> str:
     """Plain words, e.g. ``inject wheel 2 model B ratio 0.300 ramp 0 s``."""
     if isinstance(request, InjectRequest):
-        return (f"inject wheel {request.wheel} model {request.model.value} ratio "
+        text = (f"inject wheel {request.wheel} model {request.model.value} ratio "
                 f"{request.ratio:.3f} ramp {request.ramp_s:g} s")
+        if request.period_s > 0:
+            text += f" every {request.period_s:g} s for {request.duty:.0%}"
+        return text + (" (added)" if request.add else "")
     if isinstance(request, ClearRequest):
         return "clear all wheels" if request.wheel is None else f"clear wheel {request.wheel}"
     return "status"
@@ -171,8 +212,14 @@ def describe_request(request: ControlRequest) -> str:
 def request_to_dict(request: ControlRequest) -> dict[str, Any]:
     """The JSON-able dict of ``request`` (see the module docstring)."""
     if isinstance(request, InjectRequest):
-        return {"op": "inject", "wheel": request.wheel, "model": request.model.value,
-                "ratio": request.ratio, "ramp_s": request.ramp_s}
+        d: dict[str, Any] = {"op": "inject", "wheel": request.wheel,
+                             "model": request.model.value, "ratio": request.ratio,
+                             "ramp_s": request.ramp_s}
+        if request.add:
+            d["add"] = True
+        if request.period_s > 0:
+            d.update(period_s=request.period_s, duty=request.duty)
+        return d
     if isinstance(request, ClearRequest):
         return {"op": "clear", "wheel": request.wheel}
     if isinstance(request, StatusRequest):
@@ -182,7 +229,8 @@ def request_to_dict(request: ControlRequest) -> dict[str, Any]:
 
 _REQUEST_FIELDS: dict[ControlOp, tuple[frozenset[str], frozenset[str]]] = {
     # op -> (required fields besides op, optional fields)
-    ControlOp.INJECT: (frozenset({"wheel", "model", "ratio"}), frozenset({"ramp_s"})),
+    ControlOp.INJECT: (frozenset({"wheel", "model", "ratio"}),
+                       frozenset({"ramp_s", "add", "period_s", "duty"})),
     ControlOp.CLEAR: (frozenset(), frozenset({"wheel"})),
     ControlOp.STATUS: (frozenset(), frozenset()),
 }
@@ -218,7 +266,10 @@ def request_from_dict(d: Mapping[str, Any]) -> ControlRequest:
             wheel=check_wheel(body["wheel"]),
             model=check_model(body["model"]),
             ratio=check_ratio(body["ratio"]),
-            ramp_s=_check_nonneg("ramp_s", body.get("ramp_s", 0.0)),
+            ramp_s=check_time("ramp_s", body.get("ramp_s", 0.0)),
+            add=_check_bool("add", body.get("add", False)),
+            period_s=check_time("period_s", body.get("period_s", 0.0)),
+            duty=check_duty(body.get("duty", 1.0)),
         )
     if op is ControlOp.CLEAR:
         wheel = body.get("wheel")
@@ -254,9 +305,11 @@ def request_from_parameters(params: Mapping[str, str]) -> ControlRequest:
     d: dict[str, Any] = dict(params)
     if "wheel" in d:
         d["wheel"] = _maybe(int, d["wheel"])
-    for name in ("ratio", "ramp_s"):
+    for name in ("ratio", "ramp_s", "period_s", "duty"):
         if name in d:
             d[name] = _maybe(float, d[name])
+    if "add" in d:
+        d["add"] = {"true": True, "false": False}.get(str(d["add"]).lower(), d["add"])
     return request_from_dict(d)
 
 

@@ -18,6 +18,15 @@ Topology: the emulator listens on :data:`EMULATOR_PORT` (control queryable, its 
 token), the monitor on :data:`MONITOR_PORT` (alerts, health, state queryable); clients connect
 to the endpoint they need. zenoh's own default port 7447 is left alone.
 
+Closed by default: unless told otherwise, the emulator's control endpoint accepts only
+clients holding a credential it made for the session (:func:`create_session_credentials`):
+a random ``user:password`` line in a 0600 file in this user's runtime directory
+(``$XDG_RUNTIME_DIR``, else a 0700 directory under the temporary directory), named by the
+listen port (:func:`session_credentials_path`), which serves as the emulator's zenoh
+dictionary file and is removed when it exits. Clients of the same user find it by the port
+(:func:`find_session_credentials`), as a notebook client finds its server's token; other
+accounts cannot read it, so their sessions are refused.
+
 Authentication pitfall (measured with eclipse-zenoh 1.10.2): with a wrong password, or with a
 password when the other side has no dictionary, ``zenoh.open()`` still succeeds and the session
 silently gets no data. Clients must check :func:`wait_for_peer` and report it (see
@@ -35,6 +44,7 @@ import json
 import logging
 import math
 import os
+import secrets
 import socket
 import time
 from collections.abc import Callable, Iterable
@@ -43,6 +53,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from protocols.errors import ProtocolError
+from protocols.private_files import check_private_file, runtime_dir, write_private_file
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     import zenoh
@@ -112,6 +123,47 @@ def read_credentials_file(path: str | os.PathLike[str]) -> UserPassword:
         if line.strip() and not line.lstrip().startswith("#"):
             return UserPassword.parse(line)
     raise ZenohSetupError(f"credentials file {os.fspath(path)!r} has no user:password line")
+
+
+def session_credentials_path(port: int, environ: dict[str, str] | None = None) -> Path:
+    """Where the emulator listening on ``port`` keeps its session credential."""
+    return runtime_dir(environ) / f"rover-hil-emulator-{check_port(port)}.users"
+
+
+def create_session_credentials(port: int, environ: dict[str, str] | None = None
+                               ) -> tuple[Path, UserPassword]:
+    """Make a random credential for this session and write it (0600) for ``port``.
+
+    The file holds one ``user:password`` line (user ``emulator-<pid>``): the listening side
+    uses it as its dictionary file, clients as their credentials. Returns the path and the
+    credential; the caller removes the file when it stops (:func:`remove_session_credentials`).
+    """
+    auth = UserPassword(f"emulator-{os.getpid()}", secrets.token_urlsafe(24))
+    path = session_credentials_path(port, environ)
+    write_private_file(path, f"{auth.user}:{auth.password}\n".encode())
+    return path, auth
+
+
+def remove_session_credentials(path: Path, auth: UserPassword) -> None:
+    """Remove the credential file at ``path`` if it still holds ``auth`` (not a successor's)."""
+    try:
+        if read_credentials_file(path) == auth:
+            path.unlink()
+    except (OSError, ZenohSetupError):
+        pass
+
+
+def find_session_credentials(port: int, environ: dict[str, str] | None = None
+                             ) -> UserPassword | None:
+    """The session credential of the emulator on ``port``, if this user can read one."""
+    try:
+        path = session_credentials_path(port, environ)
+        if not path.is_file():
+            return None
+        check_private_file(path, "session credential file")
+        return read_credentials_file(path)
+    except (OSError, ZenohSetupError):
+        return None
 
 
 def loopback_settings(

@@ -3,13 +3,15 @@
 Each verb module offers ``add_arguments(parser, verb)`` and ``run(args) -> int``. Only the module of
 the verb being run is imported, so ``rover-hil reproduce motor`` does not pay for zenoh.
 Errors reach the user as one ``error: ...`` line and a non-zero exit; ``--debug`` shows the
-traceback.
+traceback. A closed output pipe (``rover-hil status | head -1``) ends a verb quietly, as it
+does for the standard Unix tools.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -71,10 +73,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.print_help()
             return 2
         module = importlib.import_module(args._module)
-        return int(module.run(args) or 0)
+        code = int(module.run(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, not at exit
+        return code
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        return _broken_pipe()
     except SystemExit as exc:  # argparse: usage errors already printed
         return int(exc.code) if isinstance(exc.code, int) else 2
     except Exception as exc:  # the one place where anything becomes a one-line error
@@ -83,6 +89,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         message = str(exc) or type(exc).__name__
         print(f"error: {message.splitlines()[0]}", file=sys.stderr)
         return 1
+
+
+def _broken_pipe() -> int:
+    """The reader of stdout went away: say nothing, and keep Python's exit-time flush from
+    raising again on the dead pipe. Exit 141 (128 + SIGPIPE), as a shell reports it."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):  # stdout is not a real file (tests capture it)
+        pass
+    return 141
 
 
 if __name__ == "__main__":

@@ -7,12 +7,18 @@ detection state live, and reports the alert with its end-to-end latency from the
 acknowledgement to the alert arriving over MAVLink (the monitor sends to UDP 14550 for any
 ground-station program and to a private port the demo listens on) and over zenoh. Everything
 is stopped cleanly at the end. Exit 0 only if the confirmed alert named the injected wheel.
+
+The emulator's control channel is closed by default; the demo reads the session credential
+the emulator writes for its user (:func:`protocols.zenoh_config.find_session_credentials`),
+as ``rover-hil inject`` does. Latencies are measured on one clock: the demo's own monotonic
+receive times of the injection's acknowledgement and of each alert.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import socket
@@ -26,7 +32,15 @@ from typing import Any
 
 from protocols.alerts import AlertKind, AlertState, from_json
 from protocols.keys import RoverKeys
-from protocols.zenoh_config import EMULATOR_PORT, MONITOR_PORT, loopback_config, open_session
+from protocols.zenoh_config import (
+    EMULATOR_PORT,
+    MONITOR_PORT,
+    UserPassword,
+    loopback_config,
+    open_session,
+    read_credentials_file,
+    session_credentials_path,
+)
 
 DEMO_GROUP = "ff11::726f:7665:7268:696c"
 
@@ -138,11 +152,15 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
 
 def _check_ratio(ratio: float) -> None:
     if not (0.0 <= ratio < 1.0):
-        raise DemoError(f"ratio must be in [0, 1), got {ratio}")
+        raise DemoError(f"--ratio must be in [0, 1), got {ratio}")
 
 
 def _preflight(args: argparse.Namespace) -> None:
     _check_ratio(args.ratio)
+    if not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise DemoError(f"--timeout must be a number of seconds > 0, got {args.timeout:g}")
+    if not (math.isfinite(args.inject_at) and args.inject_at >= 0):
+        raise DemoError(f"--inject-at must be a number of seconds >= 0, got {args.inject_at:g}")
     if not _tcp_port_free(args.zenoh_port):
         raise DemoError(f"port {args.zenoh_port} is taken (another emulator running? "
                         "stop it or pass --zenoh-port)")
@@ -222,13 +240,9 @@ def run(args: argparse.Namespace) -> int:
 
     emulator: subprocess.Popen[bytes] | None = None
     monitor: subprocess.Popen[bytes] | None = None
-    session = None
+    sessions: list[Any] = []
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     try:
-        session = open_session(
-            loopback_config(connect_ports=(args.zenoh_port, args.monitor_zenoh_port)),
-            "demo zenoh session")
-
         def on_alert(sample: Any) -> None:
             now = time.monotonic()
             try:
@@ -256,23 +270,29 @@ def run(args: argparse.Namespace) -> int:
                 elif key == keys.alive_monitor:
                     arrivals.monitor_alive = alive
 
-        subs = [
-            session.declare_subscriber(keys.alert, on_alert),
-            session.declare_subscriber(keys.all_wheel_health, on_health),
-            session.liveliness().declare_subscriber(keys.alive_all, on_alive, history=True),
-        ]
         emulator = subprocess.Popen(emulate_cmd, env=env, stdout=subprocess.DEVNULL,
                                     stderr=subprocess.PIPE)
+        deadline = time.monotonic() + 15.0
+        auth = _wait_for_credential(emulator, args.zenoh_port, deadline)
+        emu_session = open_session(
+            loopback_config(connect_ports=(args.zenoh_port,), auth=auth),
+            "demo zenoh session to the emulator")
+        sessions.append(emu_session)
+        mon_session = open_session(loopback_config(connect_ports=(args.monitor_zenoh_port,)),
+                                   "demo zenoh session to the monitor")
+        sessions.append(mon_session)
+        subs = [
+            mon_session.declare_subscriber(keys.alert, on_alert),
+            mon_session.declare_subscriber(keys.all_wheel_health, on_health),
+            mon_session.liveliness().declare_subscriber(keys.alive_all, on_alive, history=True),
+            emu_session.liveliness().declare_subscriber(keys.alive_all, on_alive, history=True),
+        ]
         monitor = subprocess.Popen(monitor_cmd, env=env, stdout=subprocess.DEVNULL,
                                    stderr=subprocess.PIPE)
-        deadline = time.monotonic() + 15.0
         while time.monotonic() < deadline:
             for proc, name in ((emulator, "emulator"), (monitor, "monitor")):
                 if proc.poll() is not None:
-                    err = (proc.stderr.read() if proc.stderr else b"").decode(errors="replace")
-                    lines = err.strip().splitlines()
-                    last = lines[-1] if lines else f"exit {proc.returncode}"
-                    raise DemoError(f"{name} stopped at start: {last}")
+                    raise DemoError(f"{name} stopped at start: {_last_error(proc)}")
             with arrivals.lock:
                 up = (arrivals.emulator_alive and arrivals.monitor_alive
                       and len(arrivals.health) == 4)
@@ -282,13 +302,13 @@ def run(args: argparse.Namespace) -> int:
         else:
             raise DemoError("emulator and monitor did not both come up within 15 s")
 
-        result = _drive(args, arrivals, session, keys)
+        result = _drive(args, arrivals, auth, keys)
         del subs
     finally:
         stop.set()
         rc_m = _stop(monitor, "monitor")
         rc_e = _stop(emulator, "emulator")
-        if session is not None:
+        for session in sessions:
             session.close()
         mav_sock.close()
     ok, lines = result
@@ -302,7 +322,32 @@ def run(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
-def _drive(args: argparse.Namespace, arrivals: Arrivals, session: Any,
+def _last_error(proc: subprocess.Popen[bytes]) -> str:
+    err = (proc.stderr.read() if proc.stderr else b"").decode(errors="replace")
+    lines = err.strip().splitlines()
+    return lines[-1] if lines else f"exit {proc.returncode}"
+
+
+def _wait_for_credential(emulator: subprocess.Popen[bytes], port: int,
+                         deadline: float) -> UserPassword:
+    """The session credential the emulator process writes for its control port."""
+    path = session_credentials_path(port)
+    expected_user = f"emulator-{emulator.pid}"
+    while time.monotonic() < deadline:
+        if emulator.poll() is not None:
+            raise DemoError(f"emulator stopped at start: {_last_error(emulator)}")
+        if path.is_file():
+            try:
+                auth = read_credentials_file(path)
+            except Exception:  # being written: try again
+                auth = None
+            if auth is not None and auth.user == expected_user:
+                return auth
+        time.sleep(0.02)
+    raise DemoError(f"the emulator wrote no session credential to {path} within 15 s")
+
+
+def _drive(args: argparse.Namespace, arrivals: Arrivals, auth: UserPassword,
            keys: RoverKeys) -> tuple[bool, list[str]]:
     """Wait, inject, watch; return (alert named the right wheel, report lines)."""
     from rich.console import Console
@@ -311,9 +356,10 @@ def _drive(args: argparse.Namespace, arrivals: Arrivals, session: Any,
     console = Console(stderr=True)
     live_view = not args.no_view and console.is_terminal
     t_up = time.monotonic()
-    inject_cmd = _command() + ["inject", "--rover", args.rover, "--zenoh-port",
-                               str(args.zenoh_port), "--wheel", str(args.wheel),
-                               "--model", args.model, "--ratio", str(args.ratio)]
+    from emulator.cli_control import send_request
+    from protocols.control import InjectRequest, ShortCircuitModel
+
+    request = InjectRequest(args.wheel, ShortCircuitModel(args.model), args.ratio)
     t_ack: float | None = None
     inject_s = 0.0
     confirmed_z: tuple[float, Any] | None = None
@@ -327,7 +373,7 @@ def _drive(args: argparse.Namespace, arrivals: Arrivals, session: Any,
             zs = list(arrivals.zenoh_alerts)
             ms = list(arrivals.mavlink_texts)
         for at, rec in zs:
-            if rec.kind is AlertKind.SHORT_CIRCUIT and t_ack is not None:
+            if rec.kind is AlertKind.SHORT_CIRCUIT and t_ack is not None and at >= t_ack:
                 if rec.state is AlertState.SUSPECTED and suspected_z is None:
                     suspected_z = (at, rec)
                 if rec.state is AlertState.CONFIRMED and confirmed_z is None:
@@ -337,7 +383,8 @@ def _drive(args: argparse.Namespace, arrivals: Arrivals, session: Any,
                 with arrivals.lock:
                     chunks = dict(arrivals.mavlink_chunks.get(int(text[1:]), {}))
                 text = "".join(chunks[k] for k in sorted(chunks))
-            if confirmed_m is None and sev <= 2 and "short" in text.lower() and t_ack is not None:
+            if (confirmed_m is None and sev <= 2 and "short" in text.lower()
+                    and t_ack is not None and at >= t_ack):
                 confirmed_m = (at, sev, text)
 
     def phase() -> str:
@@ -354,9 +401,10 @@ def _drive(args: argparse.Namespace, arrivals: Arrivals, session: Any,
             now = time.monotonic()
             if t_ack is None and now >= t_up + args.inject_at:
                 t0 = time.monotonic()
-                done = subprocess.run(inject_cmd, capture_output=True, text=True, timeout=10)
-                if done.returncode != 0:
-                    raise DemoError(f"inject failed: {done.stderr.strip() or done.returncode}")
+                reply = send_request(request, rover_id=args.rover, port=args.zenoh_port,
+                                     auth=auth, timeout_s=10.0)
+                if not reply.ok:
+                    raise DemoError(f"inject failed: {reply.error}")
                 t_ack = time.monotonic()
                 inject_s = t_ack - t0
             poll()
@@ -389,7 +437,7 @@ def _drive(args: argparse.Namespace, arrivals: Arrivals, session: Any,
     if t_ack is None:
         return False, ["error: the fault was never injected"]
     lines.append(f"injected: wheel {args.wheel}, model {args.model}, ratio {args.ratio:.2f} "
-                 f"(inject command took {inject_s:.2f} s to be acknowledged)")
+                 f"(acknowledged {inject_s:.3f} s after the request)")
     if suspected_z is not None:
         lines.append(f"suspected over zenoh   {suspected_z[0] - t_ack:7.3f} s after the ack: "
                      f"{suspected_z[1].headline()}")

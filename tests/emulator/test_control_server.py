@@ -293,16 +293,19 @@ def test_refused_request_prints_the_emulators_message(
 @pytest.mark.parametrize(
     "argv,message",
     [
-        (["inject", "--wheel", "7", "--model", "A", "--ratio", "0.1"], "wheel must be 1-4, got 7"),
+        (["inject", "--wheel", "7", "--model", "A", "--ratio", "0.1"],
+         "--wheel must be 1-4, got 7"),
         (["inject", "--wheel", "1", "--model", "A", "--ratio", "1.2"],
-         "ratio must be in [0, 1), got 1.2"),
+         "--ratio must be in [0, 1), got 1.2"),
         (["inject", "--wheel", "1", "--model", "C", "--ratio", "0.1"],
-         "model must be A or B, got 'C'"),
+         "--model must be A or B, got 'C'"),
         (["inject", "--wheel", "x", "--model", "A", "--ratio", "0.1"],
-         "wheel must be 1-4, got 'x'"),
+         "--wheel must be 1-4, got 'x'"),
         (["inject", "--wheel", "1", "--model", "A", "--ratio", "0.1", "--ramp", "-2"],
-         "ramp_s must be a finite number >= 0, got -2.0"),
-        (["clear", "--wheel", "0"], "wheel must be 1-4, got 0"),
+         "--ramp must be a number of seconds in [0, 1e+06], got -2.0"),
+        (["inject", "--wheel", "1", "--model", "A", "--ratio", "0.1", "--ramp", "1e308"],
+         "--ramp must be a number of seconds in [0, 1e+06], got 1e+308"),
+        (["clear", "--wheel", "0"], "--wheel must be 1-4, got 0"),
         (["status", "--rover", "a/b"], "rover id must not contain '/'"),
         (["status", "--zenoh-user", "op"], "give both --zenoh-user and --zenoh-password"),
         (["status", "--timeout", "0"], "timeout must be a number > 0"),
@@ -382,6 +385,7 @@ def test_user_password_auth(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     dictionary.write_text("operator:s3cret\n")
     creds = tmp_path / "creds.txt"
     creds.write_text("operator:s3cret\n")
+    creds.chmod(0o600)
     port = free_port()
     handler = FakeEmulator()
     config = loopback_config(listen_port=port, usrpwd_dictionary_file=dictionary)

@@ -104,7 +104,7 @@ def test_parse_cli_spec() -> None:
     ("wheel=1,model=A", "ratio"),
     ("model=A,ratio=0.1", "wheel"),
     ("wheel=1,model=A,ratio=0.1,colour=red", "unknown"),
-    ("wheel=1,model=A,ratio=abc", "bad fault"),
+    ("wheel=1,model=A,ratio=abc", r"ratio must be a number in \[0, 1\), got 'abc'"),
     ("wheel", "key=value"),
     ("wheel=1,model=A,ratio=0.1,ramp=-1", "ramp"),
 ])
@@ -123,3 +123,52 @@ def test_bad_specs_are_refused_with_a_clear_message(spec: str, match: str) -> No
 def test_mapping_round_trip(wheel: int, model: str, ratio: float, at: float, ramp: float) -> None:
     f = fault_from_mapping({"wheel": wheel, "model": model, "ratio": ratio, "at": at, "ramp": ramp})
     assert fault_from_mapping(fault_to_mapping(f)) == f
+
+
+# -- input bounds: the options' own names, integer wheels, finite bounded times -----------------
+
+
+@pytest.mark.parametrize("entry,message", [
+    ({"wheel": 2.9, "model": "B", "ratio": 0.3}, "wheel must be an integer 1-4, got 2.9"),
+    ({"wheel": 2.0, "model": "B", "ratio": 0.3}, "wheel must be an integer 1-4, got 2.0"),
+    ({"wheel": True, "model": "B", "ratio": 0.3}, "wheel must be an integer 1-4, got True"),
+    ({"wheel": "2", "model": "B", "ratio": 0.3}, None),  # text, as from --fault
+    ({"wheel": 2, "model": "B", "ratio": 0.3, "at": 1e308},
+     r"at must be a number in \[0, 1e\+06\], got 1e\+308"),
+    ({"wheel": 2, "model": "B", "ratio": 0.3, "at": float("inf")}, "at must be a number"),
+    ({"wheel": 2, "model": "B", "ratio": 0.3, "ramp": -1}, r"ramp must be a number in \[0"),
+    ({"wheel": 2, "model": "B", "ratio": 0.3, "period": 1e9}, "period must be"),
+    ({"wheel": 2, "model": "B", "ratio": 0.3, "duty": 0}, r"duty must be a number in \(0, 1\]"),
+    ({"wheel": 2, "model": "B", "ratio": 0.3, "at": 5, "until": 4}, r"until must be .*\[5"),
+    ({"wheel": 2, "model": "B", "ratio": True}, "ratio must be a number"),
+    ({"wheel": 2, "model": "B", "ratio": 10**400}, "ratio must be a number"),
+    ({"wheel": 2, "kind": "bearing"},
+     "kind must be one of short_circuit, friction, sensor_bias, sensor_stuck, sensor_dropout"),
+    ({"wheel": 2, "kind": "sensor_bias", "signal": "torque"},
+     "signal must be one of current, speed, voltage, got 'torque'"),
+    ({"wheel": 2, "kind": "friction", "extra": 1e6}, r"extra must be a number in \[0, 10\]"),
+    ({"wheel": 2, "model": "C", "ratio": 0.3}, "model must be one of A, B, got 'C'"),
+])
+def test_scenario_entries_are_checked_in_the_users_words(entry, message) -> None:
+    if message is None:
+        assert fault_from_mapping(entry).wheel == 2
+        return
+    with pytest.raises(ParameterError, match=message):
+        fault_from_mapping(entry)
+    # and the spec-text form of the same values says the same
+    if all(not isinstance(v, bool) for v in entry.values()) and isinstance(entry["wheel"], int):
+        text = ",".join(f"{k}={v}" for k, v in entry.items())
+        with pytest.raises(ParameterError, match=message):
+            parse_fault_spec(text)
+
+
+def test_scenario_fault_count_is_capped() -> None:
+    from emulator.faults import MAX_SCENARIO_FAULTS, faults_from_scenario
+
+    one = {"wheel": 1, "model": "A", "ratio": 0.1}
+    assert len(faults_from_scenario({"faults": [one] * MAX_SCENARIO_FAULTS})) == \
+        MAX_SCENARIO_FAULTS
+    with pytest.raises(ParameterError, match=f"at most {MAX_SCENARIO_FAULTS}"):
+        faults_from_scenario({"faults": [one] * (MAX_SCENARIO_FAULTS + 1)})
+    with pytest.raises(ParameterError, match="fault 1: wheel must be an integer 1-4"):
+        faults_from_scenario([one, {"wheel": 9, "model": "A", "ratio": 0.1}])

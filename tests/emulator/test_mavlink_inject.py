@@ -10,12 +10,13 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from emulator.faults import FaultModel
+from protocols.control import ClearRequest, ControlReply, ControlRequest, InjectRequest
 from emulator.mavlink_inject import (
     InjectConfigError,
     InjectCore,
     MavlinkInjectServer,
     SignatureGate,
-    Verdict,
+    SignatureVerdict,
     check_bind_url,
     parse_key,
     signing_timestamp,
@@ -52,16 +53,25 @@ class Operator:
 
 
 class Emulator:
-    """Records what the endpoint asked the emulator to do."""
+    """Records the control requests the endpoint handed over, as (wheel, model, ratio)."""
 
     def __init__(self, accept: bool = True) -> None:
-        self.calls: list[tuple[int, FaultModel | None, float | None]] = []
+        self.calls: list[tuple[int | None, FaultModel | None, float | None]] = []
+        self.requests: list[ControlRequest] = []
         self.accept = accept
 
-    def __call__(self, wheel, model, ratio):
-        self.calls.append((wheel, model, ratio))
-        what = "cleared" if model is None else f"model {model.value} {ratio:.0%}"
-        return self.accept, f"W{wheel} {what}"
+    def __call__(self, request: ControlRequest) -> ControlReply:
+        self.requests.append(request)
+        if isinstance(request, InjectRequest):
+            self.calls.append((request.wheel, request.model, request.ratio))
+            what = f"model {request.model.value} {request.ratio:.0%}"
+        else:
+            assert isinstance(request, ClearRequest)
+            self.calls.append((request.wheel, None, None))
+            what = "cleared"
+        if not self.accept:
+            return ControlReply.failure(f"W{self.calls[-1][0]} refused")
+        return ControlReply.success(f"W{self.calls[-1][0]} {what}")
 
 
 def _parse(frames: list[bytes]) -> list:
@@ -92,7 +102,7 @@ def test_replies_are_signed_with_the_key():
     core, op = InjectCore(EMU_SYSID, KEY), Operator()
     replies = core.datagram(op.inject(wheel=1), NOW_UNIX_S, Emulator())
     verifier = SignatureGate(KEY)
-    assert replies and all(verifier.check(f, NOW_UNIX_S) is Verdict.OK for f in replies)
+    assert replies and all(verifier.check(f, NOW_UNIX_S) is SignatureVerdict.OK for f in replies)
 
 
 def test_model_a_and_clear_and_all_wheels():
@@ -102,7 +112,7 @@ def test_model_a_and_clear_and_all_wheels():
     core.datagram(op.inject(wheel=0, failure_type=0), NOW_UNIX_S, emu)
     assert emu.calls[0] == (3, FaultModel.A, pytest.approx(0.1))
     assert emu.calls[1] == (3, None, None)
-    assert emu.calls[2:] == [(w, None, None) for w in (1, 2, 3, 4)]
+    assert emu.calls[2:] == [(None, None, None)]  # one clear of every wheel
 
 
 @pytest.mark.parametrize(
@@ -111,7 +121,7 @@ def test_model_a_and_clear_and_all_wheels():
         (dict(unit=106), mavlink2.MAV_RESULT_UNSUPPORTED),  # ESC, not motor
         (dict(failure_type=2), mavlink2.MAV_RESULT_UNSUPPORTED),  # STUCK
         (dict(wheel=5), mavlink2.MAV_RESULT_DENIED),
-        (dict(ratio=0.0), mavlink2.MAV_RESULT_DENIED),
+        (dict(ratio=-0.1), mavlink2.MAV_RESULT_DENIED),
         (dict(ratio=1.0), mavlink2.MAV_RESULT_DENIED),
         (dict(model=3), mavlink2.MAV_RESULT_DENIED),
         (dict(ratio=float("nan")), mavlink2.MAV_RESULT_DENIED),
@@ -130,7 +140,7 @@ def test_emulator_refusal_and_failure_reach_the_ack():
     (ack,) = _acks(core.datagram(op.inject(wheel=1), NOW_UNIX_S, Emulator(accept=False)))
     assert ack.result == mavlink2.MAV_RESULT_DENIED
 
-    def broken(wheel, model, ratio):
+    def broken(request):
         raise RuntimeError("motor model diverged")
 
     replies = core.datagram(op.inject(wheel=1), NOW_UNIX_S, broken)
@@ -167,7 +177,7 @@ def test_unsigned_and_wrongly_signed_commands_are_dropped_silently():
     assert core.datagram(Operator(key=None).inject(wheel=1), NOW_UNIX_S, emu) == []
     assert core.datagram(Operator(key=WRONG_KEY).inject(wheel=1), NOW_UNIX_S, emu) == []
     assert emu.calls == []
-    assert core.counters.dropped == {Verdict.UNSIGNED: 1, Verdict.BAD_SIGNATURE: 1}
+    assert core.counters.dropped == {SignatureVerdict.UNSIGNED: 1, SignatureVerdict.BAD_SIGNATURE: 1}
 
 
 def test_no_key_needs_the_explicit_insecure_switch():
@@ -191,14 +201,14 @@ def test_replayed_frame_is_dropped():
     assert _acks(core.datagram(frame, NOW_UNIX_S, emu))
     assert core.datagram(frame, NOW_UNIX_S, emu) == []
     assert len(emu.calls) == 1
-    assert core.counters.dropped == {Verdict.REPLAYED: 1}
+    assert core.counters.dropped == {SignatureVerdict.REPLAYED: 1}
 
 
 def test_stale_new_stream_is_dropped():
     core, emu = InjectCore(EMU_SYSID, KEY), Emulator()
     old = Operator(unix_s=NOW_UNIX_S - 3600).inject(wheel=1)
     assert core.datagram(old, NOW_UNIX_S, emu) == []
-    assert core.counters.dropped == {Verdict.STALE_STREAM: 1}
+    assert core.counters.dropped == {SignatureVerdict.STALE_STREAM: 1}
 
 
 def _forged_future_frame(op: Operator) -> bytes:
@@ -227,15 +237,15 @@ def test_forged_future_timestamp_does_not_lock_out_the_real_stream():
     (ack,) = _acks(core.datagram(op.inject(wheel=2), NOW_UNIX_S, emu))
     assert ack.result == mavlink2.MAV_RESULT_ACCEPTED
     assert [c[0] for c in emu.calls] == [1, 2]
-    assert core.counters.dropped == {Verdict.BAD_SIGNATURE: 1}
+    assert core.counters.dropped == {SignatureVerdict.BAD_SIGNATURE: 1}
 
 
 def test_gate_state_changes_only_on_ok():
     gate, op = SignatureGate(KEY), Operator()
     forged = _forged_future_frame(op)
-    assert gate.check(forged, NOW_UNIX_S) is Verdict.BAD_SIGNATURE
+    assert gate.check(forged, NOW_UNIX_S) is SignatureVerdict.BAD_SIGNATURE
     assert gate.stream_timestamps == {}
-    assert gate.check(op.inject(wheel=1), NOW_UNIX_S) is Verdict.OK
+    assert gate.check(op.inject(wheel=1), NOW_UNIX_S) is SignatureVerdict.OK
     assert list(gate.stream_timestamps) == [(0, 255, 190)]
 
 
@@ -266,6 +276,7 @@ def test_signed_inject_over_udp(tmp_path):
 
     key_file = tmp_path / "emu.key"
     key_file.write_bytes(KEY)
+    key_file.chmod(0o600)
     emu = Emulator()
     with MavlinkInjectServer("udpin:127.0.0.1:0", key_file=key_file,
                              clock=lambda: NOW_UNIX_S) as server:

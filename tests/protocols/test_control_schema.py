@@ -133,7 +133,7 @@ def test_any_reply_json_parses_or_raises_control_error(value: Any) -> None:
         ({"op": "inject", "wheel": 1, "model": "C", "ratio": 0.1},
          "model must be A or B, got 'C'"),
         ({"op": "inject", "wheel": 1, "model": "A", "ratio": 0.1, "ramp_s": -1},
-         "ramp_s must be a finite number >= 0, got -1"),
+         "ramp_s must be a number of seconds in [0, 1e+06], got -1"),
         ({"op": "inject", "wheel": True, "model": "A", "ratio": 0.1},
          "wheel must be 1-4, got True"),
         ({"op": "inject", "wheel": 1, "model": "A", "ratio": float("nan")},
