@@ -9,11 +9,11 @@ ControlReply`` (:meth:`emulator.runtime.EmulatorCore.handle`):
 param1      failure unit: must be 101 (FAILURE_UNIT_SYSTEM_MOTOR); anything else: UNSUPPORTED
 param2      failure type, see the table below; the others: UNSUPPORTED
 param3      instance: wheel 1-4, or 0 for all four wheels
-param4      shorted fraction delta, 0 < delta < 1; 0 means :data:`DEFAULT_RATIO` (0.3)
-param5      short-circuit model, 1 = Model A, 2 = Model B; 0 means :data:`DEFAULT_MODEL` (B)
-param6      WRONG: ramp in seconds (0 abrupt); INTERMITTENT: period in seconds (0 means
-            :data:`DEFAULT_PERIOD_S`)
-param7      INTERMITTENT: duty fraction in (0, 1] (0 means :data:`DEFAULT_DUTY`)
+param4      shorted fraction delta, 0 < delta < 1; 0 or NaN: :data:`DEFAULT_RATIO` (0.3)
+param5      short-circuit model, 1 = Model A, 2 = Model B; 0 or NaN: :data:`DEFAULT_MODEL` (B)
+param6      WRONG: ramp in seconds (0 or NaN: abrupt); INTERMITTENT: period in seconds
+            (0 or NaN: :data:`DEFAULT_PERIOD_S`, 2 s)
+param7      INTERMITTENT: duty fraction in (0, 1] (0 or NaN: :data:`DEFAULT_DUTY`, 0.5)
 ==========  =================================================================================
 
 ================  ==========================================================================
@@ -26,7 +26,7 @@ failure type      what the emulator does
 ================  ==========================================================================
 
 A new short replaces the wheel's present short, as ``rover-hil inject`` does. MAVSDK's
-Failure plugin sends param4-7 as 0, hence the defaults.
+Failure plugin leaves param4-7 unset (NaN, MAVLink's "no value"), hence the defaults.
 
 Every command addressed to this system (target_system ours or 0, target_component ours or 0)
 gets a COMMAND_ACK (ACCEPTED, DENIED when the emulator refuses, FAILED when it raised,
@@ -245,6 +245,11 @@ def _whole(value: float) -> int | None:
     return int(value) if math.isfinite(value) and value == int(value) else None
 
 
+def _given(value: float) -> bool:
+    """False for a parameter left unset: 0, or NaN (MAVLink's "no value")."""
+    return not (math.isnan(value) or value == 0)
+
+
 def decode_command(msg: Any) -> tuple[ControlRequest, ...]:
     """COMMAND_LONG 420 -> the control requests it means (see the module docstring).
 
@@ -265,19 +270,20 @@ def decode_command(msg: Any) -> tuple[ControlRequest, ...]:
         label = name.name.removeprefix("FAILURE_TYPE_") if name is not None else "?"
         raise _Unsupported(f"failure type {msg.param2:g} ({label}) unsupported; "
                            "0 clears, 4 WRONG and 7 INTERMITTENT short")
-    ratio = float(msg.param4) if msg.param4 != 0 else DEFAULT_RATIO
+    ratio = float(msg.param4) if _given(msg.param4) else DEFAULT_RATIO
     if not (math.isfinite(ratio) and 0.0 < ratio < 1.0):
         raise _Denied(f"param4 must be the shorted fraction, 0 < delta < 1, got {ratio:g}")
     code = _whole(msg.param5)
-    model = DEFAULT_MODEL if code == 0 else MODEL_CODES.get(code)  # type: ignore[arg-type]
+    model = (MODEL_CODES.get(code) if _given(msg.param5)  # type: ignore[arg-type]
+             else DEFAULT_MODEL)
     if model is None:
         raise _Denied(f"param5 must be the model, 1 (A) or 2 (B), got {msg.param5:g}")
     extra: dict[str, float] = {}
     if failure_type == mavlink2.FAILURE_TYPE_WRONG:
-        extra["ramp_s"] = float(msg.param6)
+        extra["ramp_s"] = float(msg.param6) if _given(msg.param6) else 0.0
     else:
-        extra["period_s"] = float(msg.param6) if msg.param6 != 0 else DEFAULT_PERIOD_S
-        extra["duty"] = float(msg.param7) if msg.param7 != 0 else DEFAULT_DUTY
+        extra["period_s"] = float(msg.param6) if _given(msg.param6) else DEFAULT_PERIOD_S
+        extra["duty"] = float(msg.param7) if _given(msg.param7) else DEFAULT_DUTY
         if not extra["period_s"] > 0:
             raise _Denied(f"param6 must be the period in s, > 0, got {msg.param6:g}")
     try:

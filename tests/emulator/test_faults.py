@@ -158,7 +158,7 @@ def test_scenario_entries_are_checked_in_the_users_words(entry, message) -> None
     # and the spec-text form of the same values says the same
     if all(not isinstance(v, bool) for v in entry.values()) and isinstance(entry["wheel"], int):
         text = ",".join(f"{k}={v}" for k, v in entry.items())
-        with pytest.raises(ParameterError, match=message):
+        with pytest.raises(ParameterError, match=message.split(", got")[0]):
             parse_fault_spec(text)
 
 

@@ -124,7 +124,7 @@ def test_model_a_and_clear_and_all_wheels():
         (dict(ratio=-0.1), mavlink2.MAV_RESULT_DENIED),
         (dict(ratio=1.0), mavlink2.MAV_RESULT_DENIED),
         (dict(model=3), mavlink2.MAV_RESULT_DENIED),
-        (dict(ratio=float("nan")), mavlink2.MAV_RESULT_DENIED),
+        (dict(ratio=float("inf")), mavlink2.MAV_RESULT_DENIED),
     ],
 )
 def test_bad_parameters_are_refused_without_touching_the_emulator(kwargs, result):
@@ -306,3 +306,196 @@ def test_server_refuses_without_key_or_remote_bind(tmp_path):
         MavlinkInjectServer("udpin:127.0.0.1:0")
     with pytest.raises(InjectConfigError):
         MavlinkInjectServer("udpin:0.0.0.0:0", allow_unsigned=True)
+
+
+# -- one datagram at a time ---------------------------------------------------------------------
+
+
+def test_a_partial_header_swallows_nothing_of_the_next_datagrams():
+    """A 10-byte datagram (a v2 header cut short) used to eat the next 5 signed commands."""
+    core, emu, op = InjectCore(EMU_SYSID, KEY), Emulator(), Operator()
+    first = op.inject(wheel=1)
+    assert core.datagram(first[:10], NOW_UNIX_S, emu) == []
+    acks = [a for w in (1, 2, 3, 4, 1) for a in _acks(core.datagram(op.inject(wheel=w),
+                                                                       NOW_UNIX_S, emu))]
+    assert [a.result for a in acks] == [mavlink2.MAV_RESULT_ACCEPTED] * 5
+    assert [c[0] for c in emu.calls] == [1, 2, 3, 4, 1]
+    assert core.counters.garbage_datagrams == 1
+
+
+def test_garbage_floods_are_counted_and_warned_about_rarely(caplog):
+    core, emu = InjectCore(EMU_SYSID, KEY), Emulator()
+    junk = bytes(range(7, 57))  # fixed bytes, no frame in them
+    with caplog.at_level("WARNING", logger="emulator.mavlink_inject"):
+        for k in range(10_000):
+            core.datagram(junk, NOW_UNIX_S + k * 1e-3, emu)  # 10 s of flood
+    assert core.counters.garbage_datagrams == 10_000
+    lines = [r for r in caplog.records if "not MAVLink" in r.getMessage()]
+    assert 1 <= len(lines) <= 2  # one per WARNING_INTERVAL_S
+    assert core.counters.warnings_suppressed == 10_000 - len(lines)
+
+
+# -- the one control path -----------------------------------------------------------------------
+
+
+def _real_core():
+    from emulator.mission import builtin_mission
+    from emulator.runtime import EmulatorCore
+    from emulator.sim import RoverSim
+
+    return EmulatorCore(RoverSim(mission=builtin_mission("patrol")), "rover1")
+
+
+def test_mavlink_goes_through_the_emulator_core_handle_and_replaces_the_short():
+    core, op = InjectCore(EMU_SYSID, KEY), Operator()
+    emulator = _real_core()
+    for ratio in (0.2, 0.4):
+        (ack,) = _acks(core.datagram(op.inject(wheel=2, ratio=ratio, model=1), NOW_UNIX_S,
+                                     emulator.handle))
+        assert ack.result == mavlink2.MAV_RESULT_ACCEPTED
+    faults = emulator.status().faults
+    assert [(f.wheel, f.model.value, f.ratio) for f in faults] == [(2, "A", pytest.approx(0.4))]
+    (ack,) = _acks(core.datagram(op.inject(wheel=0, failure_type=0), NOW_UNIX_S,
+                                 emulator.handle))
+    assert ack.result == mavlink2.MAV_RESULT_ACCEPTED and emulator.status().faults == ()
+
+
+def test_unset_parameters_take_the_documented_defaults():
+    from emulator.mavlink_inject import DEFAULT_DUTY, DEFAULT_MODEL, DEFAULT_PERIOD_S, DEFAULT_RATIO
+
+    core, emu, op = InjectCore(EMU_SYSID, KEY), Emulator(), Operator()
+    nan = float("nan")
+    frame = op.frame(op.mav.command_long_encode(EMU_SYSID, 1, mavlink2.MAV_CMD_INJECT_FAILURE, 0,
+                                                101, 4, 3, nan, nan, nan, nan))
+    (ack,) = _acks(core.datagram(frame, NOW_UNIX_S, emu))
+    assert ack.result == mavlink2.MAV_RESULT_ACCEPTED
+    (request,) = emu.requests
+    assert (request.wheel, request.model, request.ratio, request.ramp_s, request.period_s) == (
+        3, DEFAULT_MODEL, DEFAULT_RATIO, 0.0, 0.0)
+    core.datagram(op.inject(wheel=1, failure_type=7, ratio=0, model=0), NOW_UNIX_S, emu)
+    intermittent = emu.requests[-1]
+    assert (intermittent.period_s, intermittent.duty) == (DEFAULT_PERIOD_S, DEFAULT_DUTY)
+
+
+@pytest.mark.parametrize("failure_type,name", [(1, "OFF"), (2, "STUCK"), (3, "GARBAGE"),
+                                               (5, "SLOW"), (6, "DELAYED")])
+def test_failure_types_without_a_winding_short_are_unsupported_by_name(failure_type, name):
+    core, emu, op = InjectCore(EMU_SYSID, KEY), Emulator(), Operator()
+    replies = core.datagram(op.inject(wheel=1, failure_type=failure_type), NOW_UNIX_S, emu)
+    (ack,) = _acks(replies)
+    assert ack.result == mavlink2.MAV_RESULT_UNSUPPORTED and emu.calls == []
+    texts = [m.text for m in _parse(replies) if m.get_type() == "STATUSTEXT"]
+    assert name in texts[0]
+
+
+# -- looking like a vehicle: HEARTBEAT and SYS_FAILURE_EN ---------------------------------------
+
+
+def test_param_requests_answer_sys_failure_en():
+    import struct
+
+    core, op = InjectCore(EMU_SYSID, KEY), Operator()
+    read = op.frame(op.mav.param_request_read_encode(EMU_SYSID, 1, b"SYS_FAILURE_EN", -1))
+    listing = op.frame(op.mav.param_request_list_encode(EMU_SYSID, 1))
+    other = op.frame(op.mav.param_request_read_encode(EMU_SYSID, 1, b"BAT_CAPACITY", -1))
+    for frame in (read, listing):
+        (value,) = [m for m in _parse(core.datagram(frame, NOW_UNIX_S, Emulator()))
+                    if m.get_type() == "PARAM_VALUE"]
+        assert value.param_id == "SYS_FAILURE_EN"
+        assert value.param_type == mavlink2.MAV_PARAM_TYPE_INT32
+        assert struct.unpack("<i", struct.pack("<f", value.param_value))[0] == 1
+        assert (value.param_count, value.param_index) == (1, 0)
+    assert core.datagram(other, NOW_UNIX_S, Emulator()) == []
+
+
+def test_heartbeat_is_a_ground_rover_from_component_1():
+    (frame,) = InjectCore(EMU_SYSID, KEY).heartbeat(NOW_UNIX_S)
+    (hb,) = _parse([frame])
+    assert hb.get_type() == "HEARTBEAT"
+    assert (hb.type, hb.autopilot) == (mavlink2.MAV_TYPE_GROUND_ROVER,
+                                       mavlink2.MAV_AUTOPILOT_GENERIC)
+    assert (hb.get_srcSystem(), hb.get_srcComponent()) == (EMU_SYSID, 1)
+    assert SignatureGate(KEY).check(frame, NOW_UNIX_S) is SignatureVerdict.OK
+
+
+def test_server_sends_heartbeats_only_to_authenticated_operators(tmp_path):
+    import socket
+
+    key_file = tmp_path / "emu.key"
+    key_file.write_bytes(KEY)
+    key_file.chmod(0o600)
+    clock = [NOW_UNIX_S]
+    with MavlinkInjectServer("udpin:127.0.0.1:0", key_file=key_file,
+                             clock=lambda: clock[0]) as server, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as operator:
+        for s in (stranger, operator):
+            s.bind(("127.0.0.1", 0))
+            s.settimeout(5.0)
+        stranger.sendto(Operator(key=WRONG_KEY).inject(wheel=1), server.address)
+        assert server.poll(Emulator(), timeout_s=5.0) == 1
+        assert server.peers == ()
+        hb = Operator().frame(Operator().mav.heartbeat_encode(6, 8, 0, 0, 4))
+        operator.sendto(hb, server.address)
+        assert server.poll(Emulator(), timeout_s=5.0) == 1
+        assert server.peers == (operator.getsockname(),)
+        (got,) = _parse([operator.recv(1024)])
+        assert got.get_type() == "HEARTBEAT"
+        clock[0] += 30.0  # the operator went quiet
+        server.poll(Emulator())
+        assert server.peers == ()
+
+
+# -- replay protection across restarts ----------------------------------------------------------
+
+
+def test_a_captured_command_is_refused_after_a_restart(tmp_path):
+    import os
+    import socket
+    import stat
+
+    from emulator.mavlink_inject import link_state_path
+
+    key_file = tmp_path / "emu.key"
+    key_file.write_bytes(KEY)
+    key_file.chmod(0o600)
+    captured = Operator(link_id=3).inject(wheel=2)
+    results = []
+    for _run in range(2):  # the same frame, before and after a restart
+        emu = Emulator()
+        with MavlinkInjectServer("udpin:127.0.0.1:0", key_file=key_file,
+                                 clock=lambda: NOW_UNIX_S) as server, \
+                socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as client:
+            client.settimeout(0.2)
+            client.sendto(captured, server.address)
+            assert server.poll(emu, timeout_s=5.0) == 1
+        results.append(len(emu.calls))
+    assert results == [1, 0]
+    state = link_state_path(key_file)
+    assert stat.S_IMODE(os.stat(state).st_mode) == 0o600
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_link_state_round_trip_and_corrupt_file_is_refused(tmp_path):
+    from emulator.mavlink_inject import link_state_from_json, link_state_path, link_state_to_json
+
+    state = {(0, 255, 190): 123456789, (2, 1, 1): 5}
+    assert link_state_from_json(link_state_to_json(state)) == state
+    for bad in (b"{", b'{"links": [[1, 2, 3]]}', b'{"links": [[1, 2, 3, -1]]}', b"[]"):
+        with pytest.raises(ValueError):
+            link_state_from_json(bad)
+    key_file = tmp_path / "emu.key"
+    key_file.write_bytes(KEY)
+    key_file.chmod(0o600)
+    link_state_path(key_file).write_bytes(b"{broken")
+    link_state_path(key_file).chmod(0o600)
+    with pytest.raises(InjectConfigError, match="remove it to start afresh"):
+        MavlinkInjectServer("udpin:127.0.0.1:0", key_file=key_file)
+
+
+def test_key_file_readable_by_others_is_refused(tmp_path):
+    key_file = tmp_path / "emu.key"
+    key_file.write_bytes(KEY)
+    key_file.chmod(0o644)
+    with pytest.raises(InjectConfigError, match=f"chmod 600 {key_file}"):
+        MavlinkInjectServer("udpin:127.0.0.1:0", key_file=key_file)
