@@ -221,3 +221,28 @@ def test_emulator_drains_its_own_bus_frames() -> None:
     finally:
         outputs.close()
         outputs.close()  # harmless twice
+
+
+# -- zenoh channel: closed by default, opened only on request ------------------------------------
+
+
+def test_zenoh_insecure_says_so_and_makes_no_credential(capsys: pytest.CaptureFixture[str],
+                                                        tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    from protocols.zenoh_config import session_credentials_path
+    from tests.integration.conftest import free_tcp_port
+
+    runtime = tmp_path / "run"
+    runtime.mkdir(mode=0o700)
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(runtime))
+    port = free_tcp_port()
+    control, credential = cli_emulate._open_control(
+        _emulate_args("--zenoh-insecure", "--zenoh-port", str(port)))
+    control.close()
+    assert credential is None and not session_credentials_path(port).exists()
+    assert "warning: --zenoh-insecure: any local account can inject faults" in \
+        capsys.readouterr().err
+    control, credential = cli_emulate._open_control(_emulate_args("--zenoh-port", str(port)))
+    control.close()
+    assert credential is not None and credential[0] == session_credentials_path(port)
+    assert credential[0].parent == runtime

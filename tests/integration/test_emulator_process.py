@@ -151,3 +151,170 @@ def test_monitor_counts_bad_frames_and_never_dies(tmp_path: Path, ports: Ports,
     corrupt = [r for r in records if r["kind"] == "telemetry_corrupt"]
     assert corrupt and corrupt[0]["wheel"] == 2
     assert not [r for r in records if r["kind"] == "short_circuit"]
+
+
+# -- closed by default: the session credential ---------------------------------------------------
+
+#: a raw zenoh client: connects to the port given, asks for an inject, prints what came back
+RAW_CLIENT = r"""
+import json, sys, time, zenoh
+port, user, password = int(sys.argv[1]), sys.argv[2], sys.argv[3]
+conf = zenoh.Config()
+for key, value in {"mode": "peer", "scouting/multicast/enabled": False,
+                   "scouting/gossip/enabled": False, "scouting/delay": 0,
+                   "listen/endpoints": [], "connect/endpoints": [f"tcp/127.0.0.1:{port}"]}.items():
+    conf.insert_json5(key, json.dumps(value))
+if user:
+    conf.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
+    conf.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
+s = zenoh.open(conf)
+deadline = time.monotonic() + 1.0  # a local peer that accepts us is there within ms
+while not s.info.peers_zid() and time.monotonic() < deadline:
+    time.sleep(0.01)
+request = json.dumps({"op": "inject", "wheel": 1, "model": "B", "ratio": 0.5})
+replies = [r for r in s.get("rover/rover1/control", payload=request, timeout=1.0)
+           if r.ok is not None]
+print(json.dumps({"peer": bool(s.info.peers_zid()), "replies": len(replies)}))
+s.close()
+"""
+
+
+def _python_for(user: str) -> list[str] | None:
+    """A Python interpreter ``user`` may run, with this environment's packages, or None."""
+    import shutil
+    import subprocess
+    import sys
+
+    runuser = shutil.which("runuser")
+    if runuser is None:
+        return None
+    site = [p for p in sys.path if p.endswith("site-packages")]
+    for exe in (sys.executable, f"/usr/bin/python{sys.version_info[0]}.{sys.version_info[1]}"):
+        cmd = [runuser, "-u", user, "--", "env", f"PYTHONPATH={':'.join(site)}", exe]
+        try:
+            done = subprocess.run([*cmd, "-c", "import zenoh"], capture_output=True,
+                                  timeout=30)
+        except (OSError, subprocess.TimeoutExpired):
+            continue
+        if done.returncode == 0:
+            return cmd
+    return None
+
+
+def _raw_inject(python: list[str], port: int, user: str = "", password: str = "") -> dict:
+    import subprocess
+
+    done = subprocess.run([*python, "-c", RAW_CLIENT, str(port), user, password],
+                          capture_output=True, text=True, timeout=30)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _status_faults(port: int) -> list:
+    """The emulator's faults, asked in-process as ``rover-hil status`` would."""
+    from emulator.cli_control import send_request
+    from protocols.control import StatusRequest
+    from protocols.zenoh_config import find_session_credentials
+
+    reply = send_request(StatusRequest(), port=port, auth=find_session_credentials(port))
+    assert reply.ok and reply.status is not None
+    return [f.to_dict() for f in reply.status.faults]
+
+
+def _wait_emulator(port: int, timeout_s: float = 20.0) -> bool:
+    """True once the emulator on ``port`` answers a status request (asked in-process)."""
+    from emulator.cli_control import EmulatorUnreachable, send_request
+    from protocols.control import StatusRequest
+    from protocols.zenoh_config import find_session_credentials
+
+    def answers() -> bool:
+        try:
+            return send_request(StatusRequest(), port=port, timeout_s=0.5,
+                                auth=find_session_credentials(port)).ok
+        except EmulatorUnreachable:
+            return False
+
+    return wait_for(answers, timeout_s, poll_s=0.05)
+
+
+@pytest.mark.slow
+def test_control_is_closed_by_default_to_other_accounts_and_to_clients_without_the_credential(
+        ports: Ports, procs: Processes) -> None:
+    import os
+    import stat
+    import sys
+
+    from protocols.zenoh_config import read_credentials_file, session_credentials_path
+
+    path = session_credentials_path(ports.emulator_zenoh)
+    emu = procs.start("emulate", "-i", "virtual", "--zenoh-port", str(ports.emulator_zenoh))
+    assert wait_status(ports), "the command line did not find the session credential"
+    assert stat.S_IMODE(os.stat(path).st_mode) == 0o600
+    auth = read_credentials_file(path)
+    assert auth.user == f"emulator-{emu.pid}"
+    # the same account without the credential: refused; with it: served
+    me = [sys.executable]
+    assert _raw_inject(me, ports.emulator_zenoh) == {"peer": False, "replies": 0}
+    assert _status_faults(ports.emulator_zenoh) == []
+    nobody = _python_for("nobody") if os.geteuid() == 0 else None
+    if nobody is not None:
+        # another account cannot read the file, and without it is refused ...
+        assert _raw_inject(nobody, ports.emulator_zenoh) == {"peer": False, "replies": 0}
+        assert _status_faults(ports.emulator_zenoh) == []
+        # ... while the same client as nobody, handed the credential, gets through
+        assert _raw_inject(nobody, ports.emulator_zenoh, auth.user, auth.password) == {
+            "peer": True, "replies": 1}
+    else:
+        assert _raw_inject(me, ports.emulator_zenoh, auth.user, auth.password)["replies"] == 1
+    assert [f["wheel"] for f in _status_faults(ports.emulator_zenoh)] == [1]
+    rc, _, err = procs.stop(emu)
+    assert rc == 0, err
+    assert f"session credential {path}" in err
+    assert not path.exists()
+    if nobody is None:
+        pytest.skip("the other-account half needs root and a Python the account nobody can "
+                    "run (runuser)")
+
+
+# -- MAVSDK's Failure plugin -----------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_mavsdk_failure_plugin_injects_over_loopback(ports: Ports, procs: Processes) -> None:
+    mavsdk = pytest.importorskip("mavsdk", reason="the mavsdk package is not installed")
+    from mavsdk.plugins.failure.failure import (
+        Failure,
+        FailureError,
+        FailureResult,
+        FailureType,
+        FailureUnit,
+    )
+
+    from tests.integration.conftest import free_udp_port
+
+    mav_port = free_udp_port()
+    emu = procs.start("emulate", "-i", "virtual", "--zenoh-port", str(ports.emulator_zenoh),
+                      "--quiet", "--mavlink-inject", f"udpin:127.0.0.1:{mav_port}",
+                      "--mavlink-insecure")
+    assert _wait_emulator(ports.emulator_zenoh)
+    sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(
+        mavsdk.ComponentType.GROUND_STATION))
+    try:
+        assert sdk.add_any_connection(f"udpout://127.0.0.1:{mav_port}") == \
+            mavsdk.ConnectionResult.SUCCESS
+        system = sdk.first_autopilot(10.0)  # needs our HEARTBEAT
+        assert system is not None and system.get_system_id() == 1
+        failure = Failure(system)
+        assert failure.inject(FailureUnit.SYSTEM_MOTOR, FailureType.WRONG, 3) is \
+            FailureResult.SUCCESS
+        with pytest.raises(FailureError, match="UNSUPPORTED"):
+            failure.inject(FailureUnit.SYSTEM_MOTOR, FailureType.STUCK, 3)
+        faults = _status_faults(ports.emulator_zenoh)
+        assert [(f["wheel"], f["model"], f["ratio"]) for f in faults] == [(3, "B", 0.3)]
+        assert failure.inject(FailureUnit.SYSTEM_MOTOR, FailureType.OK, 3) is \
+            FailureResult.SUCCESS
+        assert _status_faults(ports.emulator_zenoh) == []
+    finally:
+        sdk.destroy()
+    rc, _, err = procs.stop(emu)
+    assert rc == 0, err
