@@ -322,6 +322,18 @@ def run(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
+def first_after(events: list[tuple[float, Any]], t_ack: float,
+                keep: Any) -> tuple[float, Any] | None:
+    """The first ``(t, event)`` received at or after ``t_ack`` (same monotonic clock, s) that
+    ``keep`` accepts; so a latency ``t - t_ack`` is never negative, and an alert raised before
+    the injection is never taken for its detection."""
+    return next(((at, e) for at, e in events if at >= t_ack and keep(e)), None)
+
+
+def _short_in(record: Any, state: AlertState) -> bool:
+    return bool(record.kind is AlertKind.SHORT_CIRCUIT and record.state is state)
+
+
 def _last_error(proc: subprocess.Popen[bytes]) -> str:
     err = (proc.stderr.read() if proc.stderr else b"").decode(errors="replace")
     lines = err.strip().splitlines()
@@ -372,12 +384,12 @@ def _drive(args: argparse.Namespace, arrivals: Arrivals, auth: UserPassword,
         with arrivals.lock:
             zs = list(arrivals.zenoh_alerts)
             ms = list(arrivals.mavlink_texts)
-        for at, rec in zs:
-            if rec.kind is AlertKind.SHORT_CIRCUIT and t_ack is not None and at >= t_ack:
-                if rec.state is AlertState.SUSPECTED and suspected_z is None:
-                    suspected_z = (at, rec)
-                if rec.state is AlertState.CONFIRMED and confirmed_z is None:
-                    confirmed_z = (at, rec)
+        if t_ack is None:
+            return
+        if suspected_z is None:
+            suspected_z = first_after(zs, t_ack, lambda r: _short_in(r, AlertState.SUSPECTED))
+        if confirmed_z is None:
+            confirmed_z = first_after(zs, t_ack, lambda r: _short_in(r, AlertState.CONFIRMED))
         for at, sev, text in ms:
             if text.startswith("#"):  # a chunked text: join what has arrived of it
                 with arrivals.lock:

@@ -61,7 +61,8 @@ def test_add_and_intermittent_fields_round_trip_on_the_wire() -> None:
     request = InjectRequest(3, ShortCircuitModel.A, 0.2, add=True, period_s=2.0, duty=0.25)
     assert request_from_json(request_to_json(request)) == request
     plain = InjectRequest(3, ShortCircuitModel.A, 0.2)
-    assert "add" not in request_to_json(plain) and request_from_json(request_to_json(plain)) == plain
+    assert "add" not in request_to_json(plain)
+    assert request_from_json(request_to_json(plain)) == plain
 
 
 def test_inject_cli_has_add() -> None:

@@ -10,7 +10,6 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from emulator.faults import FaultModel
-from protocols.control import ClearRequest, ControlReply, ControlRequest, InjectRequest
 from emulator.mavlink_inject import (
     InjectConfigError,
     InjectCore,
@@ -21,6 +20,7 @@ from emulator.mavlink_inject import (
     parse_key,
     signing_timestamp,
 )
+from protocols.control import ClearRequest, ControlReply, ControlRequest, InjectRequest
 
 KEY = bytes(range(100, 132))
 WRONG_KEY = bytes(range(1, 33))
@@ -177,7 +177,8 @@ def test_unsigned_and_wrongly_signed_commands_are_dropped_silently():
     assert core.datagram(Operator(key=None).inject(wheel=1), NOW_UNIX_S, emu) == []
     assert core.datagram(Operator(key=WRONG_KEY).inject(wheel=1), NOW_UNIX_S, emu) == []
     assert emu.calls == []
-    assert core.counters.dropped == {SignatureVerdict.UNSIGNED: 1, SignatureVerdict.BAD_SIGNATURE: 1}
+    assert core.counters.dropped == {SignatureVerdict.UNSIGNED: 1,
+                                     SignatureVerdict.BAD_SIGNATURE: 1}
 
 
 def test_no_key_needs_the_explicit_insecure_switch():
