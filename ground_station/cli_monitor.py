@@ -69,6 +69,11 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
     parser.add_argument("--zenoh-users", type=Path, default=None, metavar="FILE",
                         help="require zenoh user/password authentication: a file of "
                              "user:password lines that may connect")
+    parser.add_argument("--foxglove", type=int, nargs="?", const=8765, default=None,
+                        metavar="PORT", help="serve the decoded signals, detector internals "
+                        "and alerts to Foxglove on ws://127.0.0.1:PORT (default 8765)")
+    parser.add_argument("--mcap", type=Path, default=None, metavar="FILE",
+                        help="record the same Foxglove channels to an MCAP file")
     parser.add_argument("--quiet", action="store_true", help="no live view or status line")
 
 
@@ -197,6 +202,12 @@ def run(args: argparse.Namespace) -> int:
 
     _check(args)
     pipeline = MonitorPipeline(args.rover)
+    foxglove: Any = None
+    if args.foxglove is not None or args.mcap is not None:
+        from ground_station.foxglove_out import FoxgloveSink
+
+        foxglove = FoxgloveSink(args.rover, mcap_path=args.mcap, port=args.foxglove)
+        pipeline.observers.append(foxglove)
     stop = _Stop()
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     bus = None
@@ -249,6 +260,8 @@ def run(args: argparse.Namespace) -> int:
             bus.shutdown()
         if sinks is not None:
             sinks.close()
+        if foxglove is not None:
+            foxglove.close()
         for s, handler in old.items():
             signal.signal(s, handler)
     if not args.quiet:

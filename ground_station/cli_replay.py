@@ -20,13 +20,13 @@ import re
 import struct
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
 from ground_station.errors import GroundStationError
-from ground_station.pipeline import MonitorPipeline
+from ground_station.pipeline import MonitorPipeline, Observer
 from protocols.alerts import AlertRecord, to_json
 from protocols.keys import DEFAULT_ROVER_ID, check_rover_id
 
@@ -68,6 +68,9 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
     parser.add_argument("--speed", type=float, default=1.0, metavar="X",
                         help="with --to-bus: times real time (default 1)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--mcap", type=Path, default=None, metavar="FILE",
+                        help="write the decoded signals, detector internals and alerts as "
+                             "Foxglove channels to an MCAP file")
     add_bus_arguments(parser)
 
 
@@ -190,13 +193,15 @@ def _messages(path: Path, damage: list[Damage]) -> Iterator[Any]:
 
 
 def replay(path: Path, rover_id: str = DEFAULT_ROVER_ID, progress: bool = False,
-           on_frame: Any = None) -> ReplayResult:
-    """Run the monitor pipeline over ``path``; return the pipeline, alerts and any damage."""
+           on_frame: Any = None, observers: Sequence[Observer] = ()) -> ReplayResult:
+    """Run the monitor pipeline over ``path``; return the pipeline, alerts and any damage.
+
+    ``observers`` are passed to the pipeline (see :class:`MonitorPipeline`)."""
     if not path.is_file():
         raise ReplayError(f"no such log file: {path}")
     if path.suffix.lower() not in SUFFIXES:
         raise ReplayError(f"unknown log format {path.suffix!r}; use one of {' '.join(SUFFIXES)}")
-    pipeline = MonitorPipeline(rover_id)
+    pipeline = MonitorPipeline(rover_id, observers=observers)
     alerts: list[AlertRecord] = []
     damage: list[Damage] = []
     started = time.perf_counter()
@@ -273,12 +278,21 @@ def run(args: argparse.Namespace) -> int:
     check_rover_id(args.rover)
     show = not args.no_progress and sys.stderr.isatty() and \
         args.log.is_file() and os.path.getsize(args.log) >= PROGRESS_MIN_BYTES
-    sender = _BusSender(args) if args.to_bus else None
+    observers: list[Any] = []
+    sender = None
     try:
-        result = replay(args.log, args.rover, progress=show, on_frame=sender)
+        if args.mcap is not None:
+            from ground_station.foxglove_out import FoxgloveSink
+
+            observers.append(FoxgloveSink(args.rover, mcap_path=args.mcap))
+        sender = _BusSender(args) if args.to_bus else None
+        result = replay(args.log, args.rover, progress=show, on_frame=sender,
+                        observers=observers)
     finally:
         if sender is not None:
             sender.close()
+        for observer in observers:
+            observer.close()
     out: IO[str] | None = None
     if args.alerts == "-":
         out = sys.stdout

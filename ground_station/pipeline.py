@@ -11,17 +11,23 @@ reproduces the live values to the bit.
 A live process whose bus falls silent calls :meth:`MonitorPipeline.tick` with its receive
 clock so a vanished emulator still raises ``telemetry_lost``; that is the one input a replay
 cannot have (it sees the silence only when the next frame arrives).
+
+Observers (``observers=[callable, ...]``) see what the pipeline sees: after each frame that
+decoded to a sample or raised alerts, each is called with one :class:`PipelineEvent` (the
+sample, the wheel's fresh detector verdict, the alerts). They must not raise.
 """
 
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
+from ground_station.detector import WheelVerdict
 from ground_station.fdi import FdiConfig, RoverFdi
 from protocols.alerts import AlertRecord
 from protocols.checker import FrameChecker, Verdict
-from protocols.telemetry import EmulatorStatus, MotorSample, RoverPose
+from protocols.telemetry import EmulatorStatus, MotorSample, RoverPose, Sample
 
 #: ticks of the loss watch are only needed this often (telemetry seconds)
 TICK_PERIOD_S = 0.01
@@ -34,6 +40,21 @@ def canonical_time_s(t_s: float) -> float:
     land on the other side of a half-microsecond, so the two disagree now and then.
     """
     return float(f"{t_s:f}")
+
+
+@dataclass(frozen=True)
+class PipelineEvent:
+    """What one frame (or a silent tick) gave: telemetry time ``t_s`` (s), the decoded sample
+    (None for a tick or a rejected frame), the wheel's detector verdict after this sample (None
+    unless a MotorSample reached the detector) and the alert transitions it caused."""
+
+    t_s: float
+    sample: Sample | None
+    verdict: WheelVerdict | None
+    alerts: tuple[AlertRecord, ...]
+
+
+Observer = Callable[[PipelineEvent], None]
 
 
 @dataclass
@@ -49,8 +70,10 @@ class PipelineCounts:
 class MonitorPipeline:
     """Frame checker + per-rover FDI. Feed it with :meth:`on_frame`; see the module docstring."""
 
-    def __init__(self, rover_id: str, config: FdiConfig | None = None) -> None:
+    def __init__(self, rover_id: str, config: FdiConfig | None = None,
+                 observers: Sequence[Observer] = ()) -> None:
         self.rover_id = rover_id
+        self.observers: list[Observer] = list(observers)
         self.checker = FrameChecker()
         self.fdi = RoverFdi(rover_id, config)
         self.counts = PipelineCounts()
@@ -89,13 +112,28 @@ class MonitorPipeline:
             out += self.fdi.on_tick(t)
             self._next_tick_s = t + TICK_PERIOD_S
         self.counts.alerts += len(out)
+        if self.observers and (out or result.accepted):
+            self._notify(t, sample if result.accepted else None, out)
         return out
 
     def tick(self, t_s: float) -> list[AlertRecord]:
         """Advance the loss watch to ``t_s`` without a frame (live silence only)."""
-        out = self.fdi.on_tick(canonical_time_s(t_s))
+        t = canonical_time_s(t_s)
+        out = self.fdi.on_tick(t)
         self.counts.alerts += len(out)
+        if self.observers and out:
+            self._notify(t, None, out)
         return out
+
+    def _notify(self, t_s: float, sample: Sample | None, alerts: list[AlertRecord]) -> None:
+        verdict = None
+        if isinstance(sample, MotorSample):
+            verdict = getattr(self.fdi._wheel(int(sample.wheel)).detector, "verdict", None)
+            if verdict is not None and verdict.t_s != t_s:
+                verdict = None  # a stale sample: the detector did not run
+        event = PipelineEvent(t_s, sample, verdict, tuple(alerts))
+        for observer in self.observers:
+            observer(event)
 
     def summary_rows(self) -> list[tuple[str, dict[str, int]]]:
         """Checker counts per wheel, for a printed summary."""
