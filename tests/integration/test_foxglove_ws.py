@@ -12,6 +12,7 @@ import signal
 import struct
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -64,10 +65,12 @@ def _receive_until(ws: Any, topic_of: dict[int, str], got: dict[str, dict[str, A
             got.setdefault(topic_of[sub_id], json.loads(frame[13:]))
 
 
-def test_every_advertised_channel_gets_live_data(ports: Ports, procs: Processes) -> None:
+def test_every_advertised_channel_gets_live_data(tmp_path: Path, ports: Ports,
+                                                 procs: Processes) -> None:
     port = free_tcp_port()
+    recording = tmp_path / "live.mcap"
     mon = procs.start("monitor", *ports.bus_args(), "--zenoh-port", "0", "--mavlink", "none",
-                      "--quiet", "--foxglove", str(port))
+                      "--quiet", "--foxglove", str(port), "--mcap", str(recording))
     with _connect(f"ws://127.0.0.1:{port}", 20.0) as ws:
         assert ws.subprotocol in SUBPROTOCOLS
         info, channels = _advertised(ws, 10)
@@ -98,3 +101,10 @@ def test_every_advertised_channel_gets_live_data(ports: Ports, procs: Processes)
         assert "telemetry lost" in got[ALERTS]["message"] and got[ALERTS]["level"] in (3, 4)
     code, _out, err = procs.stop(mon)
     assert code == 0, err
+
+    # --mcap recorded the same channels, the alert included.
+    from mcap.reader import make_reader
+
+    with recording.open("rb") as fh:
+        recorded = {ch.topic for _s, ch, _m in make_reader(fh).iter_messages()}
+    assert recorded == topics
