@@ -83,10 +83,12 @@ def _by_id(messages: list, msg_id: int) -> list:
 # -- the pure core stays pure -----------------------------------------------------------------
 
 
-def test_core_module_imports_no_transport():
-    tree = ast.parse(Path(mo.__file__).read_text())
+@pytest.mark.parametrize("module", ["mavlink_messages", "mavlink_reporter", "mavlink_transport"])
+def test_modules_import_no_transport_at_module_level(module):
+    path = Path(mo.__file__).with_name(f"{module}.py")
+    tree = ast.parse(path.read_text())
     top_level = set()
-    for node in tree.body:  # module level only: the adapter imports mavutil lazily
+    for node in tree.body:  # module level only: the transport imports mavutil lazily
         if isinstance(node, ast.Import):
             top_level.update(a.name.split(".")[0] for a in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module:
@@ -94,6 +96,19 @@ def test_core_module_imports_no_transport():
     forbidden = {"socket", "time", "threading", "pymavlink.mavutil", "emulator"}
     assert not top_level & forbidden
     assert not any(name.startswith("emulator") for name in top_level)
+
+
+def test_the_pure_core_loads_no_socket_or_clock():
+    """Imported in a fresh interpreter, the reporter pulls in no transport."""
+    import subprocess
+    import sys
+
+    code = ("import sys, ground_station.mavlink_reporter; "
+            "print(sorted(m for m in ('pymavlink.mavutil', 'socket', 'zenoh', 'can') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"
 
 
 # -- HEARTBEAT ----------------------------------------------------------------------------------
@@ -119,7 +134,7 @@ def test_every_frame_is_mavlink2():
     ):
         enc.send(m)
     parsed = _parse(buf.getvalue())
-    assert {m.get_msgId() for m in parsed} == {0, 253, 290, 291, 251}
+    assert {m.get_msgId() for m in parsed} == {0, 1, 253, 290, 291, 251, 11030}
     assert all(m.get_msgbuf()[0] == 0xFD for m in parsed)
     assert sum(len(m.get_msgbuf()) for m in parsed) == len(buf.getvalue())
 
@@ -250,7 +265,7 @@ def _counts(times: np.ndarray, config: ReporterConfig | None = None) -> dict[int
     _, enc = _encoder()
     reporter = MavlinkReporter(enc, config)
     wheels = [_healthy(w, residual_v=0.01) for w in range(1, 5)]
-    seen: dict[int, list[float]] = {0: [], 251: [], 290: [], 291: []}
+    seen: dict[int, list[float]] = {0: [], 1: [], 251: [], 290: [], 291: [], 11030: []}
     for t in times:
         for m in reporter.tick(float(t), wheels):
             seen[m.get_msgId()].append(float(t))
@@ -423,7 +438,7 @@ def test_esc_messages_match_pymavlink_generator(tmp_path):
     xml = tmp_path / "esc.xml"
     xml.write_text(_UPSTREAM_XML)
     parsed = {m.id: m for m in mavparse.MAVXML(str(xml), mavparse.PROTOCOL_2_0).message}
-    for cls in mo.ESC_MESSAGES:
+    for cls in (mo.MAVLink_esc_info_message, mo.MAVLink_esc_status_message):
         spec = parsed[cls.id]
         assert cls.msgname == spec.name
         assert cls.crc_extra == spec.crc_extra
