@@ -35,8 +35,10 @@ from protocols.telemetry import MotorSample, RoverPose
 #: plot at most this many points per line (every k-th sample beyond it)
 MAX_POINTS = 20_000
 FIGURES = ("telemetry.png", "diagnosis.png", "delta.png", "path.png")
-_STATE_STYLE = {AlertState.SUSPECTED: ("#ff7f0e", ":"), AlertState.CONFIRMED: ("#d62728", "-"),
-                AlertState.CLEARED: ("#2ca02c", "--")}
+#: alert state -> (colour, line style)
+_STATE_STYLE: dict[AlertState, tuple[str, Any]] = {
+    AlertState.SUSPECTED: ("#ff7f0e", ":"), AlertState.CONFIRMED: ("#d62728", "-"),
+    AlertState.CLEARED: ("#2ca02c", "--")}
 
 
 class ReportError(Exception):
@@ -268,7 +270,7 @@ def plot_delta(trace: RunTrace, path: Path, onset_s: float | None = None) -> Pat
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    extra = [Line2D([], [], color="#d62728", linewidth=2.5, alpha=0.6,
+    extra: list[Any] = [Line2D([], [], color="#d62728", linewidth=2.5, alpha=0.6,
                     label="delta (chosen model)"),
              Line2D([], [], color="#2ca02c", label="delta if model A"),
              Line2D([], [], color="#8c564b", label="delta if model B")]
