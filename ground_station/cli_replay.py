@@ -23,6 +23,7 @@ import argparse
 import math
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -38,7 +39,7 @@ from ground_station.logread import (
     RecordedLog,
     check_log_path,
 )
-from ground_station.pipeline import MonitorPipeline
+from ground_station.pipeline import MonitorPipeline, Observer
 from protocols.alerts import AlertRecord, to_json
 from protocols.keys import DEFAULT_ROVER_ID, check_rover_id
 
@@ -88,18 +89,22 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
     parser.add_argument("--speed", type=float, default=None, metavar="X",
                         help="with --to-bus: times real time (default 1)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--mcap", type=Path, default=None, metavar="FILE",
+                        help="write the decoded signals, detector internals and alerts as "
+                             "Foxglove channels to an MCAP file")
     add_bus_arguments(parser)
 
 
 def replay(path: Path, rover_id: str = DEFAULT_ROVER_ID, progress: bool = False,
-           on_frame: Any = None) -> ReplayResult:
+           on_frame: Any = None, observers: Sequence[Observer] = ()) -> ReplayResult:
     """Run the monitor pipeline over every frame of ``path``; see the module docstring.
 
-    Raises :class:`~ground_station.logread.LogReadError` for a path that is no readable log;
-    damage inside the log is reported in the result, never raised.
+    ``observers`` are passed to the pipeline (see :class:`MonitorPipeline`). Raises
+    :class:`~ground_station.logread.LogReadError` for a path that is no readable log; damage
+    inside the log is reported in the result, never raised.
     """
     log = RecordedLog(path)
-    pipeline = MonitorPipeline(rover_id)
+    pipeline = MonitorPipeline(rover_id, observers=observers)
     alerts: list[AlertRecord] = []
     started = time.perf_counter()
     bar = _Progress(path) if progress else None
@@ -180,12 +185,21 @@ def run(args: argparse.Namespace) -> int:
     check_log_path(args.log)
     show = not args.no_progress and sys.stderr.isatty() and \
         args.log.stat().st_size >= PROGRESS_MIN_BYTES
-    sender = _BusSender(args) if args.to_bus else None
+    observers: list[Any] = []
+    sender = None
     try:
-        result = replay(args.log, args.rover, progress=show, on_frame=sender)
+        if args.mcap is not None:
+            from ground_station.foxglove_out import FoxgloveSink
+
+            observers.append(FoxgloveSink(args.rover, mcap_path=args.mcap))
+        sender = _BusSender(args) if args.to_bus else None
+        result = replay(args.log, args.rover, progress=show, on_frame=sender,
+                        observers=observers)
     finally:
         if sender is not None:
             sender.close()
+        for observer in observers:
+            observer.close()
     report = result.report
     if report.frames == 0:
         print(f"error: {_no_frames(args.log, report)}", file=sys.stderr)
