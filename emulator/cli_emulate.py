@@ -93,6 +93,9 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
     parser.add_argument("--mavlink-insecure", action="store_true",
                         help="accept unsigned MAV_CMD_INJECT_FAILURE (unsafe)")
     parser.add_argument("--quiet", action="store_true", help="no status line")
+    from emulator.fleet_emulate import add_fleet_emulate_arguments
+
+    add_fleet_emulate_arguments(parser)
 
 
 def _faults(args: argparse.Namespace) -> list[Fault]:
@@ -190,6 +193,10 @@ class _Outputs:
 
 
 def run(args: argparse.Namespace) -> int:
+    from emulator.fleet_emulate import run_fleet_emulate, wants_fleet
+
+    if wants_fleet(args):
+        return run_fleet_emulate(args)
     _check(args)
     core = build_core(args)
     stop = _Stop()

@@ -70,6 +70,9 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
                         help="require zenoh user/password authentication: a file of "
                              "user:password lines that may connect")
     parser.add_argument("--quiet", action="store_true", help="no live view or status line")
+    from ground_station.fleet import add_fleet_monitor_arguments
+
+    add_fleet_monitor_arguments(parser)
 
 
 def snapshot_to_dict(snap: RoverSnapshot) -> dict[str, Any]:
@@ -191,6 +194,10 @@ def _check(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, "source", "bus") == "zenoh":
+        from ground_station.fleet import run_fleet
+
+        return run_fleet(args)
     import can
 
     from protocols.bus import ReceiveStats, open_bus, recv_safe

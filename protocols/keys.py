@@ -10,6 +10,9 @@ prefix-first), so ``rover/*/alert`` or ``rover/rover1/wheel/*/health`` are cheap
 ``rover/<id>/state``                the monitor's queryable: current state for late joiners
 ``rover/<id>/alive/emulator``       liveliness token of a running emulator
 ``rover/<id>/alive/monitor``        liveliness token of a running monitor
+``rover/<id>/can``                  the rover's CAN frames in batches (:mod:`protocols.downlink`)
+``rover/<id>/alive/uplink``         liveliness token of a running uplink
+``rover-hil/monitor/<member>``      liveliness token of a fleet ground station (partitioning)
 ==================================  ===========================================================
 
 A rover id is one key chunk: non-empty, no ``/`` (chunk separator), none of the zenoh wildcard
@@ -115,9 +118,45 @@ class RoverKeys:
         return f"{self.prefix}/alive/monitor"
 
     @property
+    def can(self) -> str:
+        """The rover's CAN frames, in downlink batches."""
+        return f"{self.prefix}/can"
+
+    @property
+    def alive_uplink(self) -> str:
+        """Liveliness token of the rover's uplink."""
+        return f"{self.prefix}/alive/uplink"
+
+    @property
     def alive_all(self) -> str:
         """Wildcard matching both liveliness tokens."""
         return f"{self.prefix}/alive/*"
+
+
+#: every rover's CAN batches
+FLEET_CAN = f"{ROOT}/*/can"
+#: every rover's uplink liveliness token
+FLEET_ALIVE_UPLINK = f"{ROOT}/*/alive/uplink"
+#: every rover's alerts
+FLEET_ALERT = f"{ROOT}/*/alert"
+#: liveliness tokens of the fleet's ground stations
+MONITOR_MEMBERS = "rover-hil/monitor/*"
+
+
+def monitor_member_key(member: str) -> str:
+    """``rover-hil/monitor/<member>`` (``member`` checked like a rover id)."""
+    return f"rover-hil/monitor/{check_rover_id(member)}"
+
+
+def rover_of_key(key: str) -> str | None:
+    """The rover id of any ``rover/<id>/...`` key, or ``None``."""
+    parts = key.split("/")
+    if len(parts) < 3 or parts[0] != ROOT:
+        return None
+    try:
+        return check_rover_id(parts[1])
+    except KeyExprError:
+        return None
 
 
 def wheel_of_health_key(key: str) -> int | None:

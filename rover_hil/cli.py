@@ -23,6 +23,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "status": ("emulator.cli_control", "show a running emulator's faults, time and counters"),
     "monitor": ("ground_station.cli_monitor", "detect faults live from CAN telemetry"),
     "replay": ("ground_station.cli_replay", "run detection offline on a recorded CAN log"),
+    "uplink": ("emulator.uplink", "publish a rover's CAN bus on zenoh in batches (rover/<id>/can)"),
+    "router": ("rover_hil.router", "run a zenoh router for the fleet (clients connect to it)"),
     "demo": ("rover_hil.demo", "emulator + monitor + injected fault, end to end"),
     "reproduce": ("rover_hil.reproduce", "reproduce the paper's figures and tables"),
     "evaluate": ("rover_hil.evaluate", "measure detection quality over a simulated campaign"),

@@ -1,0 +1,461 @@
+"""``rover-hil monitor --from zenoh``: one ground station for a fleet of rovers.
+
+Subscribes to ``rover/*/can`` (downlink batches, :mod:`protocols.downlink`) and runs
+:class:`~ground_station.fleet_core.FleetCore`: one :class:`MonitorPipeline` per rover, created
+when the rover is first seen. For every rover it watches it publishes, like the single-rover
+monitor:
+
+* alerts on ``rover/<id>/alert`` through a ``zenoh.ext`` AdvancedPublisher with a cache of
+  the last ``--alert-history`` records and publisher detection, so a ground station or GCS
+  bridge that joins late gets the current alerts with an AdvancedSubscriber and
+  ``HistoryConfig(detect_late_publishers=True)`` (plain subscribers get live alerts),
+* per-wheel health on ``rover/<id>/wheel/<n>/health`` every 0.5 s (congestion DROP),
+* the state on ``rover/*/state`` (one queryable answering for the rovers it watches),
+* its liveliness token ``rover/<id>/alive/monitor``,
+* MAVLink, one system id per rover (:func:`~ground_station.fleet_core.assign_sysid`), each
+  with its own HEARTBEAT, STATUSTEXT and ESC messages, so MAVProxy or QGroundControl list N
+  vehicles on the same UDP port,
+* JSON lines (``--alerts``).
+
+The subscriber's channel is a ring of 4096 samples drained by the main loop (no project code
+in zenoh's threads); if the monitor falls behind, the oldest batches are dropped there and
+show up as lost batches (sequence gaps) in the rover's counters, never silently.
+
+``--fleet-member NAME`` shares the fleet with other ground stations: the liveliness token
+``rover-hil/monitor/NAME`` announces it, the member set comes from the liveliness subscriber,
+and each member watches the rovers it owns by rendezvous hashing (see fleet_core). A member
+that dies loses its token when its session's link closes; the others take its rovers over at
+their next batch (they re-learn the motors for 2 s).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+import time
+from types import FrameType
+from typing import IO, Any
+
+from ground_station.errors import GroundStationError
+from ground_station.fleet_core import (
+    EventKind,
+    FleetCore,
+    FleetEvent,
+    FleetRover,
+    RoverHealth,
+)
+from protocols.alerts import AlertRecord, AlertState, to_json
+from protocols.keys import (
+    FLEET_CAN,
+    MONITOR_MEMBERS,
+    RoverKeys,
+    check_rover_id,
+    monitor_member_key,
+    rover_of_key,
+)
+from protocols.zenoh_config import drain_queries, endpoint, undeclare_all
+
+#: samples the batch subscriber holds between two drains
+CHANNEL_CAPACITY = 4096
+#: batches handled per loop iteration at most before the outputs get a turn
+MAX_BATCHES_PER_ROUND = 512
+#: alert records each rover's AdvancedPublisher keeps for late joiners
+DEFAULT_ALERT_HISTORY = 32
+#: MAVLink ticks and view refresh (wall s); health publications
+REPORT_PERIOD_S = 0.1
+HEALTH_PERIOD_S = 0.5
+
+
+def add_fleet_monitor_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``monitor --from zenoh`` (``--zenoh-port``/``--zenoh-users`` are the
+    monitor's own: the default listen endpoint and the accepted credentials)."""
+    from protocols.fleet_net import add_fleet_arguments
+
+    parser.add_argument("--from", dest="source", choices=("bus", "zenoh"), default="bus",
+                        help="telemetry source: a CAN bus (one rover, default) or the fleet's "
+                             "downlink on zenoh, rover/*/can (every rover)")
+    parser.add_argument("--fleet-member", default=None, metavar="NAME",
+                        help="share the fleet with other ground stations under this name "
+                             "(rendezvous partition of the rovers)")
+    parser.add_argument("--alert-history", type=int, default=DEFAULT_ALERT_HISTORY,
+                        metavar="N", help="alerts kept per rover for late joiners "
+                                          f"(default {DEFAULT_ALERT_HISTORY})")
+    add_fleet_arguments(parser, users_option=False)
+
+
+class _Stop:
+    def __init__(self) -> None:
+        self.requested = False
+
+    def __call__(self, signum: int, _frame: FrameType | None) -> None:
+        self.requested = True
+
+
+class RoverOutputs:
+    """zenoh and MAVLink outputs of one watched rover; close is idempotent."""
+
+    def __init__(self, rover: FleetRover, session: Any, args: argparse.Namespace) -> None:
+        import zenoh
+        import zenoh.ext
+
+        self.keys = RoverKeys(rover.rover_id)
+        self._session = session
+        self._closed = False
+        self.mavlink: list[tuple[Any, Any]] = []
+        self._entities: list[Any] = []
+        try:
+            self.alert_pub: Any = zenoh.ext.declare_advanced_publisher(
+                session, self.keys.alert, encoding=zenoh.Encoding.APPLICATION_JSON,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE,
+                priority=zenoh.Priority.INTERACTIVE_HIGH,
+                cache=zenoh.ext.CacheConfig(max(1, args.alert_history)),
+                publisher_detection=True)
+            self._entities.append(self.alert_pub)
+            self._entities.append(session.liveliness().declare_token(self.keys.alive_monitor))
+            urls = args.mavlink if args.mavlink else ["udpout:127.0.0.1:14550"]
+            for url in urls:
+                if url in ("", "none"):
+                    continue
+                from ground_station.mavlink_out import MavlinkOutput, MavlinkReporter
+
+                out = MavlinkOutput(url, system_id=rover.sysid, signing_key_file=args.mavlink_key,
+                                    allow_remote=args.mavlink_allow_remote)
+                self.mavlink.append((out, MavlinkReporter(out.mav)))
+        except Exception:
+            self.close()
+            raise
+
+    def alert(self, record: AlertRecord) -> None:
+        self.alert_pub.put(to_json(record))
+        for out, rep in self.mavlink:
+            out.send(rep.on_alert(record))
+
+    def report(self, now_s: float, rover: FleetRover, health: bool) -> None:
+        snap = rover.snapshot
+        if health:
+            import zenoh
+
+            from ground_station.cli_monitor import wheel_health
+            from ground_station.zenoh_out import health_to_json
+
+            for w in snap.wheels:
+                if w.frames:
+                    self._session.put(self.keys.wheel_health(w.wheel),
+                                      health_to_json(w.wheel, wheel_health(w)),
+                                      encoding=zenoh.Encoding.APPLICATION_JSON,
+                                      congestion_control=zenoh.CongestionControl.DROP)
+        if self.mavlink:
+            from ground_station.mavlink_out import WheelReport
+
+            reports = [
+                WheelReport(
+                    wheel=w.wheel, current_a=w.current_a or 0.0,
+                    speed_rad_s=w.speed_rad_s or 0.0, voltage_v=w.voltage_v or 0.0,
+                    online=w.frames > 0 and w.lost_state not in (AlertState.SUSPECTED,
+                                                                 AlertState.CONFIRMED),
+                    short_state=w.short_state if w.short_state in (
+                        AlertState.SUSPECTED, AlertState.CONFIRMED) else None,
+                    model=None if w.model is None else w.model.value, ratio=w.ratio,
+                    residual_v=w.residual_v)
+                for w in snap.wheels]
+            for out, rep in self.mavlink:
+                out.send(rep.tick(now_s, reports))
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        undeclare_all(self._entities)
+        for out, _ in self.mavlink:
+            out.close()
+
+
+class FleetMonitor:
+    """The zenoh side of a fleet ground station around a :class:`FleetCore`."""
+
+    def __init__(self, args: argparse.Namespace, session: Any) -> None:
+        import zenoh
+
+        self.args = args
+        self.session = session
+        self.core = FleetCore(args.fleet_member, sysid_base=args.mavlink_sysid)
+        self.outputs: dict[str, RoverOutputs] = {}
+        self.file: IO[str] | None = None
+        self._own_file = False
+        self._entities: list[Any] = []
+        self._members: set[str] = set()
+        self.events: list[FleetEvent] = []
+        self._closed = False
+        try:
+            if args.alerts == "-":
+                self.file = sys.stdout
+            elif args.alerts:
+                self.file = open(args.alerts, "a", encoding="utf-8")  # noqa: SIM115
+                self._own_file = True
+            self.sub: Any = session.declare_subscriber(
+                FLEET_CAN, zenoh.handlers.RingChannel(CHANNEL_CAPACITY))
+            self._entities.append(self.sub)
+            self.queryable: Any = session.declare_queryable(
+                "rover/*/state", zenoh.handlers.RingChannel(64))
+            self._entities.append(self.queryable)
+            self.members_sub: Any = None
+            if args.fleet_member is not None:
+                self._entities.append(session.liveliness().declare_token(
+                    monitor_member_key(args.fleet_member)))
+                self.members_sub = session.liveliness().declare_subscriber(
+                    MONITOR_MEMBERS, zenoh.handlers.FifoChannel(1024), history=True)
+                self._entities.append(self.members_sub)
+        except Exception:
+            self.close()
+            raise
+
+    # -- inputs --------------------------------------------------------------------------
+
+    def poll_members(self) -> None:
+        """Apply liveliness changes of the member set (joins and departures)."""
+        if self.members_sub is None:
+            return
+        import zenoh
+
+        changed = False
+        while True:
+            sample = self.members_sub.try_recv()
+            if sample is None:
+                break
+            member = str(sample.key_expr).rsplit("/", 1)[-1]
+            if sample.kind == zenoh.SampleKind.PUT:
+                changed |= member not in self._members
+                self._members.add(member)
+            else:
+                changed |= member in self._members
+                self._members.discard(member)
+        if changed:
+            for event in self.core.set_members(self._members):
+                self._event(event)
+
+    def poll_batches(self, now_s: float) -> int:
+        """Feed the waiting batches to the core; return how many."""
+        n = 0
+        while n < MAX_BATCHES_PER_ROUND:
+            sample = self.sub.try_recv()
+            if sample is None:
+                break
+            n += 1
+            rover_id = rover_of_key(str(sample.key_expr))
+            if rover_id is None:
+                continue
+            records, events = self.core.on_payload(rover_id, sample.payload.to_bytes(), now_s)
+            for event in events:
+                self._event(event)
+            for record in records:
+                self.alert(record)
+        return n
+
+    def tick(self, now_s: float) -> None:
+        for record in self.core.tick(now_s):
+            self.alert(record)
+
+    def poll_queries(self) -> None:
+        drain_queries(self.queryable, self._answer, 16)
+
+    def _answer(self, query: Any) -> None:
+        import zenoh
+
+        from ground_station.cli_monitor import snapshot_to_dict
+
+        rover_id = rover_of_key(str(query.key_expr))
+        rover = self.core.rovers.get(rover_id) if rover_id is not None else None
+        if rover is None:
+            return  # another member (or nobody) watches it
+        body = snapshot_to_dict(rover.snapshot)
+        body["sysid"] = rover.sysid
+        body["member"] = self.args.fleet_member
+        from ground_station.zenoh_out import _plain
+
+        query.reply(RoverKeys(rover.rover_id).state,
+                    json.dumps(_plain(body), separators=(",", ":"), allow_nan=False),
+                    encoding=zenoh.Encoding.APPLICATION_JSON)
+
+    # -- outputs -------------------------------------------------------------------------
+
+    def _event(self, event: FleetEvent) -> None:
+        self.events = (self.events + [event])[-6:]
+        if event.kind is EventKind.HANDED_OFF:
+            out = self.outputs.pop(event.rover_id, None)
+            if out is not None:
+                out.close()
+        else:
+            rover = self.core.rovers[event.rover_id]
+            self.outputs[event.rover_id] = RoverOutputs(rover, self.session, self.args)
+        if not self.args.quiet:
+            print(f"fleet: rover {event.rover_id} {event.kind.value}"
+                  + (f" (to {event.member})" if event.member else ""), file=sys.stderr,
+                  flush=True)
+
+    def alert(self, record: AlertRecord) -> None:
+        if self.file is not None:
+            self.file.write(to_json(record) + "\n")
+            self.file.flush()
+        out = self.outputs.get(record.rover)
+        if out is not None:
+            out.alert(record)
+
+    def report(self, now_s: float, health: bool) -> None:
+        for rover_id, out in self.outputs.items():
+            rover = self.core.rovers.get(rover_id)
+            if rover is not None:
+                out.report(now_s, rover, health)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for out in self.outputs.values():
+            out.close()
+        self.outputs.clear()
+        undeclare_all(self._entities)
+        if self.file is not None and self._own_file:
+            self.file.close()
+
+
+def _check(args: argparse.Namespace) -> None:
+    if args.log is not None:
+        raise GroundStationError("--log records one CAN bus; it does not apply to --from zenoh")
+    if args.fleet_member is not None:
+        check_rover_id(args.fleet_member)
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise GroundStationError(f"--duration must be > 0, got {args.duration}")
+    if args.alert_history < 1:
+        raise GroundStationError(f"--alert-history must be >= 1, got {args.alert_history}")
+
+
+def fleet_net(args: argparse.Namespace) -> Any:
+    """The monitor's session: by default a peer listening on ``--zenoh-port``."""
+    from protocols.fleet_net import fleet_net_from_args
+
+    if args.zenoh_listen is None and args.zenoh_mode != "client" and args.zenoh_port:
+        args.zenoh_listen = [endpoint(args.zenoh_port)]
+    return fleet_net_from_args(args)
+
+
+def run_fleet(args: argparse.Namespace) -> int:
+    from protocols.fleet_net import open_fleet_session
+
+    _check(args)
+    stop = _Stop()
+    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    session = None
+    monitor: FleetMonitor | None = None
+    view = FleetView(args.quiet)
+    try:
+        session = open_fleet_session(fleet_net(args), "the fleet monitor's zenoh session")
+        monitor = FleetMonitor(args, session)
+        t_end = math.inf if args.duration is None else time.monotonic() + args.duration
+        next_report = 0.0
+        next_health = 0.0
+        while not stop.requested and time.monotonic() < t_end:
+            monitor.poll_members()
+            n = monitor.poll_batches(time.monotonic())
+            now = time.monotonic()
+            monitor.tick(now)
+            if now >= next_report:
+                next_report = now + REPORT_PERIOD_S
+                health = now >= next_health
+                if health:
+                    next_health = now + HEALTH_PERIOD_S
+                monitor.report(now, health)
+                monitor.poll_queries()
+                view.update(monitor)
+            if n == 0:
+                time.sleep(0.002)
+    finally:
+        view.close()
+        if monitor is not None:
+            monitor.close()
+        if session is not None:
+            session.close()
+        for s, handler in old.items():
+            signal.signal(s, handler)
+    if not args.quiet and monitor is not None:
+        print(summary_line(monitor.core), file=sys.stderr)
+    return 0
+
+
+def summary_line(core: FleetCore) -> str:
+    """One line: rovers per state, frames, batches, what was lost."""
+    counts = core.summary()
+    states = ", ".join(f"{n} {h.value}" for h, n in counts.items() if n)
+    lost = sum(r.receiver.lost_batches for r in core.rovers.values())
+    dropped = sum(r.receiver.uplink_dropped_batches for r in core.rovers.values())
+    return (f"fleet: {len(core.rovers)} rovers ({states or 'none'}); {core.frames()} frames, "
+            f"{core.counts.batches} batches, {lost} lost on the way, {dropped} dropped by "
+            f"uplinks, {core.counts.undecodable} undecodable")
+
+
+class FleetView:
+    """Live view: rovers per state and the worst rovers first (rich table on a terminal,
+    a line every 5 s otherwise)."""
+
+    ROWS = 12
+
+    def __init__(self, quiet: bool) -> None:
+        self.quiet = quiet
+        self.live: Any = None
+        self._last_line = 0.0
+        if quiet:
+            return
+        from rich.console import Console
+
+        self.console = Console(stderr=True)
+        if self.console.is_terminal:
+            from rich.live import Live
+
+            self.live = Live(console=self.console, refresh_per_second=4, transient=False)
+            self.live.start()
+
+    def update(self, monitor: FleetMonitor) -> None:
+        if self.quiet:
+            return
+        core = monitor.core
+        if self.live is not None:
+            self.live.update(self._table(monitor))
+            return
+        now = time.monotonic()
+        if now - self._last_line >= 5.0:
+            self._last_line = now
+            print(summary_line(core), file=sys.stderr, flush=True)
+
+    def _table(self, monitor: FleetMonitor) -> Any:
+        from rich.console import Group
+        from rich.table import Table
+
+        core = monitor.core
+        now = time.monotonic()
+        table = Table(title=summary_line(core))
+        for col in ("rover", "sysid", "state", "wheels", "silent s", "batches", "lost",
+                    "dropped"):
+            table.add_column(col, justify="right")
+        for rover, health, snap in core.worst_first()[:self.ROWS]:
+            wheels = " ".join(
+                f"W{w.wheel}:{w.model.value if w.model else ''}"
+                f"{'' if w.ratio is None else format(w.ratio, '.2f')}"
+                for w in snap.wheels if w.short_state in (AlertState.SUSPECTED,
+                                                          AlertState.CONFIRMED)) or "-"
+            table.add_row(rover.rover_id, str(rover.sysid), health.value, wheels,
+                          f"{rover.silent_s(now):.1f}", str(rover.receiver.batches),
+                          str(rover.receiver.lost_batches),
+                          str(rover.receiver.uplink_dropped_batches))
+        lines = [f"{e.rover_id} {e.kind.value}" for e in monitor.events]
+        return Group(table, *lines)
+
+    def close(self) -> None:
+        if self.live is not None:
+            self.live.stop()
+            self.live = None
+
+
+__all__ = ["FleetMonitor", "RoverHealth", "add_fleet_monitor_arguments", "run_fleet"]

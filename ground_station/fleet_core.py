@@ -1,0 +1,288 @@
+"""The fleet ground station's sans-I/O core: downlink batches of many rovers in, alerts out.
+
+:class:`FleetCore` keeps one :class:`FleetRover` per rover it watches, created the first time
+the rover's batch arrives; each has its own :class:`~ground_station.pipeline.MonitorPipeline`,
+so rovers never share detector state. Frames are fed with the **sender's** timestamps carried
+in the batch (:mod:`protocols.downlink`).
+
+Silence: a rover that stops publishing is never dropped. While it is silent, :meth:`tick`
+advances its loss watch on the rover's own clock, extrapolated from its last frame by the
+ground's receive clock (``last frame t + (now - last receive)``), so ``telemetry_lost`` is
+raised after the FDI's ``lost_after_s`` even when the rover's clock and the ground's differ.
+
+Partition: several ground stations can share a fleet. Each is a *member* (its name); the
+owner of a rover is the member with the highest rendezvous score
+``blake2b(member / rover)`` among the live members (:func:`owner_of`). A member processes only
+the rovers it owns. When the member set changes, rovers that move to this member get a fresh
+pipeline (they re-learn the motors: 2 s of telemetry before shorts can be reported) and the
+ones that move away are handed off. Rendezvous hashing moves only the rovers of the member
+that joined or left.
+
+MAVLink system ids (:func:`assign_sysid`): a rover id ending in a number 1-250 (``rover3``)
+gets that number, so every ground station and every restart give it the same id; other ids,
+or a number already taken, get the lowest free id from ``base`` up.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import re
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from enum import Enum
+
+from ground_station.fdi import RoverSnapshot
+from ground_station.pipeline import MonitorPipeline
+from protocols.alerts import AlertRecord, AlertState
+from protocols.downlink import DecodedBatch, DownlinkError, DownlinkReceiver, decode_batch
+
+#: tick the loss watch of a rover silent for longer than this (receive clock, s)
+SILENCE_TICK_S = 0.05
+#: MAVLink system ids given to rovers (255 and up are ground stations by convention)
+SYSID_RANGE = range(1, 251)
+
+_TRAILING_NUMBER = re.compile(r"(\d+)$")
+
+
+def rendezvous_score(member: str, rover_id: str) -> int:
+    """The rendezvous (highest random weight) score of ``member`` for ``rover_id``."""
+    digest = hashlib.blake2b(f"{member}/{rover_id}".encode(), digest_size=8).digest()
+    return int.from_bytes(digest, "big")
+
+
+def owner_of(rover_id: str, members: Iterable[str]) -> str | None:
+    """The member that owns ``rover_id`` (``None`` without members); ties by name."""
+    best: tuple[int, str] | None = None
+    for m in members:
+        key = (rendezvous_score(m, rover_id), m)
+        if best is None or key > best:
+            best = key
+    return None if best is None else best[1]
+
+
+def assign_sysid(rover_id: str, taken: set[int], base: int = 1) -> int:
+    """The MAVLink system id for ``rover_id`` (see the module docstring); raises if none free."""
+    m = _TRAILING_NUMBER.search(rover_id)
+    if m is not None:
+        number = int(m.group(1))
+        if number in SYSID_RANGE and number not in taken:
+            return number
+    for sysid in range(max(base, SYSID_RANGE.start), SYSID_RANGE.stop):
+        if sysid not in taken:
+            return sysid
+    raise ValueError("no free MAVLink system id left (1-250)")
+
+
+class RoverHealth(Enum):
+    """A rover's state in the fleet summary, worst first."""
+
+    SHORT_CONFIRMED = "short confirmed"
+    SHORT_SUSPECTED = "short suspected"
+    LOST = "lost"
+    CORRUPT = "corrupt"
+    OK = "ok"
+    WAITING = "waiting"
+
+    @property
+    def rank(self) -> int:
+        """0 for the worst state."""
+        return list(RoverHealth).index(self)
+
+
+_OPEN = (AlertState.SUSPECTED, AlertState.CONFIRMED)
+
+
+def rover_health(snap: RoverSnapshot) -> RoverHealth:
+    """The worst open alert of a rover snapshot."""
+    wheels = snap.wheels
+    if any(w.short_state is AlertState.CONFIRMED for w in wheels):
+        return RoverHealth.SHORT_CONFIRMED
+    if any(w.short_state is AlertState.SUSPECTED for w in wheels):
+        return RoverHealth.SHORT_SUSPECTED
+    if any(w.lost_state in _OPEN for w in wheels):
+        return RoverHealth.LOST
+    if snap.corrupt_state in _OPEN or any(w.corrupt_state in _OPEN for w in wheels):
+        return RoverHealth.CORRUPT
+    if any(w.frames for w in wheels):
+        return RoverHealth.OK
+    return RoverHealth.WAITING
+
+
+@dataclass
+class FleetRover:
+    """One watched rover: its pipeline, downlink accounting and receive-clock bookkeeping."""
+
+    rover_id: str
+    sysid: int
+    pipeline: MonitorPipeline
+    receiver: DownlinkReceiver = field(default_factory=DownlinkReceiver)
+    first_rx_s: float | None = None
+    last_rx_s: float | None = None
+    last_frame_t_s: float | None = None
+    bad_batches: int = 0
+    last_error: str | None = None
+
+    def on_batch(self, decoded: DecodedBatch, now_s: float) -> list[AlertRecord]:
+        """Feed one decoded batch received at ``now_s`` (receive clock, s)."""
+        self.receiver.on_batch(decoded)
+        if decoded.error is not None:
+            self.last_error = f"batch {decoded.batch.seq}: {decoded.error}"
+        out: list[AlertRecord] = []
+        for f in decoded.batch.frames:
+            t = f.t_s
+            if self.last_frame_t_s is not None and t < self.last_frame_t_s:
+                t = self.last_frame_t_s  # never backwards, as on the bus
+            self.last_frame_t_s = t
+            out += self.pipeline.on_frame(t, f.arbitration_id, f.data,
+                                          is_extended_id=f.is_extended_id,
+                                          is_remote_frame=f.is_remote_frame,
+                                          is_error_frame=f.is_error_frame, is_fd=f.is_fd)
+        if self.first_rx_s is None:
+            self.first_rx_s = now_s
+        if decoded.batch.frames:
+            self.last_rx_s = now_s
+        return out
+
+    def silent_s(self, now_s: float) -> float:
+        """Receive-clock seconds since the last frame arrived (0 before any)."""
+        return 0.0 if self.last_rx_s is None else max(0.0, now_s - self.last_rx_s)
+
+    def tick(self, now_s: float) -> list[AlertRecord]:
+        """Advance the loss watch of a silent rover on its extrapolated clock."""
+        if self.last_rx_s is None or self.last_frame_t_s is None:
+            return []
+        silent = now_s - self.last_rx_s
+        if silent <= SILENCE_TICK_S:
+            return []
+        return self.pipeline.tick(self.last_frame_t_s + silent)
+
+    @property
+    def snapshot(self) -> RoverSnapshot:
+        return self.pipeline.fdi.snapshot()
+
+
+class EventKind(Enum):
+    """What happened to a rover's place in this ground station."""
+
+    NEW = "new"                # first batch of a rover this member owns
+    TAKEN_OVER = "taken over"  # a rover that moved here from another member
+    HANDED_OFF = "handed off"  # a rover that moved to another member
+
+
+@dataclass(frozen=True)
+class FleetEvent:
+    kind: EventKind
+    rover_id: str
+    member: str | None = None  # the other member, where known
+
+
+@dataclass
+class FleetCounts:
+    """Batches seen by this member: all, of rovers owned elsewhere, undecodable."""
+
+    batches: int = 0
+    not_mine: int = 0
+    undecodable: int = 0
+    last_error: str | None = None
+
+
+class FleetCore:
+    """Every rover this ground station watches (see the module docstring).
+
+    ``member``: this ground station's name, or ``None`` to watch every rover alone.
+    ``sysid_base``: the first MAVLink system id for rovers without a number.
+    """
+
+    def __init__(self, member: str | None = None, sysid_base: int = 1) -> None:
+        self.member = member
+        self.sysid_base = sysid_base
+        self.rovers: dict[str, FleetRover] = {}
+        self.members: frozenset[str] = frozenset({member}) if member else frozenset()
+        self.counts = FleetCounts()
+        self._seen: set[str] = set()     # every rover id ever heard of
+        self._handed: dict[str, str] = {}  # rover -> member it was handed to
+
+    def owns(self, rover_id: str) -> bool:
+        return self.member is None or owner_of(rover_id, self.members) == self.member
+
+    def set_members(self, members: Iterable[str]) -> list[FleetEvent]:
+        """Replace the live member set (this member is always in it); hand rovers off."""
+        if self.member is None:
+            return []
+        self.members = frozenset(members) | {self.member}
+        events = []
+        for rover_id in list(self.rovers):
+            if not self.owns(rover_id):
+                del self.rovers[rover_id]
+                new_owner = owner_of(rover_id, self.members)
+                if new_owner is not None:
+                    self._handed[rover_id] = new_owner
+                events.append(FleetEvent(EventKind.HANDED_OFF, rover_id, new_owner))
+        return events
+
+    def on_payload(self, rover_id: str, payload: bytes, now_s: float
+                   ) -> tuple[list[AlertRecord], list[FleetEvent]]:
+        """One sample of ``rover/<rover_id>/can`` received at ``now_s``."""
+        self.counts.batches += 1
+        if not self.owns(rover_id):
+            self.counts.not_mine += 1
+            self._seen.add(rover_id)
+            return [], []
+        try:
+            decoded = decode_batch(payload)
+        except DownlinkError as exc:
+            self.counts.undecodable += 1
+            self.counts.last_error = f"rover {rover_id}: {exc}"
+            rover = self.rovers.get(rover_id)
+            if rover is not None:
+                rover.bad_batches += 1
+                rover.last_error = str(exc)
+            return [], []
+        events: list[FleetEvent] = []
+        rover = self.rovers.get(rover_id)
+        if rover is None:
+            rover = self._add(rover_id)
+            kind = EventKind.TAKEN_OVER if rover_id in self._seen else EventKind.NEW
+            events.append(FleetEvent(kind, rover_id, None))
+            self._handed.pop(rover_id, None)
+            self._seen.add(rover_id)
+        return rover.on_batch(decoded, now_s), events
+
+    def tick(self, now_s: float) -> list[AlertRecord]:
+        """Loss watch of every silent rover (receive clock ``now_s``)."""
+        out: list[AlertRecord] = []
+        for rover in self.rovers.values():
+            out += rover.tick(now_s)
+        return out
+
+    def _add(self, rover_id: str) -> FleetRover:
+        taken = {r.sysid for r in self.rovers.values()}
+        rover = FleetRover(rover_id, assign_sysid(rover_id, taken, self.sysid_base),
+                           MonitorPipeline(rover_id))
+        self.rovers[rover_id] = rover
+        return rover
+
+    def worst_first(self) -> list[tuple[FleetRover, RoverHealth, RoverSnapshot]]:
+        """Every watched rover with its health, worst first, then by id."""
+        rows = []
+        for rover in self.rovers.values():
+            snap = rover.snapshot
+            rows.append((rover, rover_health(snap), snap))
+        rows.sort(key=lambda r: (r[1].rank, r[0].rover_id))
+        return rows
+
+    def summary(self) -> dict[RoverHealth, int]:
+        """How many watched rovers are in each state."""
+        counts = {h: 0 for h in RoverHealth}
+        for _, health, _ in self.worst_first():
+            counts[health] += 1
+        return counts
+
+    def frames(self) -> int:
+        return sum(r.pipeline.counts.frames for r in self.rovers.values())
+
+
+def silence_horizon_s(rover: FleetRover, now_s: float) -> float:
+    """Seconds a rover has been silent, ``inf`` if it never sent a frame."""
+    return math.inf if rover.last_rx_s is None else now_s - rover.last_rx_s
