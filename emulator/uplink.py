@@ -77,7 +77,8 @@ class UplinkPublisher:
         self._uplink = Uplink()
         self._link: LinkEmulator[Batch] | None = None
         if link is not None:
-            self._link = LinkEmulator(link, random.Random(seed), on_transmit=self._uplink.restamp)
+            self._link = LinkEmulator(link, random.Random(seed), on_transmit=self._uplink.restamp,
+                                      on_drop=self._dropped)
         self._closed = False
         self._token: Any = None
         self._pub: Any = session.declare_publisher(
@@ -122,11 +123,13 @@ class UplinkPublisher:
         if self._link is None:
             self._put(batch)
             return
-        for old in self._link.offer(now_s, batch, encoded_size(batch.frames)):
-            self._uplink.dropped(old)
-            self.counts.dropped_batches += 1
-            self.counts.dropped_frames += len(old.frames)
+        self._link.offer(now_s, batch, encoded_size(batch.frames))
         self._deliver(now_s)
+
+    def _dropped(self, batch: Batch) -> None:
+        self._uplink.dropped(batch)
+        self.counts.dropped_batches += 1
+        self.counts.dropped_frames += len(batch.frames)
 
     def _deliver(self, now_s: float) -> None:
         if self._link is None:

@@ -10,7 +10,8 @@ monitor:
   bridge that joins late gets the current alerts with an AdvancedSubscriber and
   ``HistoryConfig(detect_late_publishers=True)`` (plain subscribers get live alerts),
 * per-wheel health on ``rover/<id>/wheel/<n>/health`` every 0.5 s (congestion DROP),
-* the state on ``rover/*/state`` (one queryable answering for the rovers it watches),
+* the state on ``rover/<id>/state`` (a queryable per watched rover: only the ground station
+  that watches a rover answers for it; the answer adds ``sysid`` and ``member``),
 * its liveliness token ``rover/<id>/alive/monitor``,
 * MAVLink, one system id per rover (:func:`~ground_station.fleet_core.assign_sysid`), each
   with its own HEARTBEAT, STATUSTEXT and ESC messages, so MAVProxy or QGroundControl list N
@@ -31,6 +32,7 @@ their next batch (they re-learn the motors for 2 s).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import signal
@@ -116,6 +118,9 @@ class RoverOutputs:
                 publisher_detection=True)
             self._entities.append(self.alert_pub)
             self._entities.append(session.liveliness().declare_token(self.keys.alive_monitor))
+            self.queryable: Any = session.declare_queryable(
+                self.keys.state, zenoh.handlers.RingChannel(16))
+            self._entities.append(self.queryable)
             urls = args.mavlink if args.mavlink else ["udpout:127.0.0.1:14550"]
             for url in urls:
                 if url in ("", "none"):
@@ -199,9 +204,6 @@ class FleetMonitor:
             self.sub: Any = session.declare_subscriber(
                 FLEET_CAN, zenoh.handlers.RingChannel(CHANNEL_CAPACITY))
             self._entities.append(self.sub)
-            self.queryable: Any = session.declare_queryable(
-                "rover/*/state", zenoh.handlers.RingChannel(64))
-            self._entities.append(self.queryable)
             self.members_sub: Any = None
             if args.fleet_member is not None:
                 self._entities.append(session.liveliness().declare_token(
@@ -260,17 +262,17 @@ class FleetMonitor:
             self.alert(record)
 
     def poll_queries(self) -> None:
-        drain_queries(self.queryable, self._answer, 16)
+        for rover_id, out in self.outputs.items():
+            drain_queries(out.queryable, functools.partial(self._answer, rover_id=rover_id), 16)
 
-    def _answer(self, query: Any) -> None:
+    def _answer(self, query: Any, rover_id: str) -> None:
         import zenoh
 
         from ground_station.cli_monitor import snapshot_to_dict
 
-        rover_id = rover_of_key(str(query.key_expr))
-        rover = self.core.rovers.get(rover_id) if rover_id is not None else None
+        rover = self.core.rovers.get(rover_id)
         if rover is None:
-            return  # another member (or nobody) watches it
+            return  # handed off since
         body = snapshot_to_dict(rover.snapshot)
         body["sysid"] = rover.sysid
         body["member"] = self.args.fleet_member

@@ -257,7 +257,8 @@ class Uplink:
 
     :meth:`seal` turns a frame list into a :class:`Batch` with the next sequence number and
     the current drop totals; :meth:`dropped` records that a sealed batch was thrown away by
-    the rover side, so the next batch sealed carries the GAP flag.
+    the rover side; :meth:`restamp`, called when a batch is actually sent, gives it the
+    totals of that moment and the GAP flag if anything was dropped since the last one sent.
     """
 
     seq: int = 0
@@ -266,10 +267,11 @@ class Uplink:
     _gap: bool = False
 
     def seal(self, frames: Sequence[Frame]) -> Batch:
+        """The next batch of ``frames``, with the drop totals as they are now (no GAP flag:
+        that is set by :meth:`restamp` when a batch is sent after a drop)."""
         batch = Batch(self.seq % _U32, tuple(frames), self.dropped_frames % _U32,
-                      self.dropped_batches % _U32, self._gap)
+                      self.dropped_batches % _U32, False)
         self.seq += 1
-        self._gap = False
         return batch
 
     def dropped(self, batch: Batch) -> None:

@@ -18,8 +18,9 @@ uplink marks the next batch it transmits (:mod:`protocols.downlink` GAP flag and
 drop counters). Nothing builds up silently: the backlog is bounded by ``queue``.
 
 :class:`LinkEmulator` takes the time of every call and a seeded ``random.Random``; items are
-opaque to it. ``on_transmit`` is called on an item when its transmission starts (the uplink
-stamps the drop counters there: every batch dropped before that moment is older).
+opaque to it. ``on_drop`` is called on an item as it is dropped, ``on_transmit`` on an item
+when its transmission starts (the uplink stamps the drop counters there: every batch dropped
+before that moment is older).
 """
 
 from __future__ import annotations
@@ -146,6 +147,7 @@ class LinkEmulator(Generic[T]):
     spec: LinkSpec
     rng: random.Random
     on_transmit: Callable[[T], T] | None = None
+    on_drop: Callable[[T], None] | None = None
     counts: LinkCounts = field(default_factory=LinkCounts)
     _waiting: deque[tuple[float, int, T]] = field(default_factory=deque)
     _waiting_bytes: int = 0
@@ -165,6 +167,8 @@ class LinkEmulator(Generic[T]):
             _, size, old = self._waiting.popleft()
             self._waiting_bytes -= size
             dropped.append(old)
+            if self.on_drop is not None:
+                self.on_drop(old)
         self.counts.dropped += len(dropped)
         self._pump(now_s)
         return dropped

@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         session = open_fleet_session(net, "the router")
         if not args.quiet:
-            print(f"router {session.info.zid} listening on {' '.join(net.listen) or 'nothing'}"
+            print(f"router {session.info.zid()} listening on {' '.join(net.listen) or 'nothing'}"
                   + (f", connecting to {' '.join(net.connect)}" if net.connect else ""),
                   file=sys.stderr, flush=True)
         t_end = math.inf if args.duration is None else time.monotonic() + args.duration

@@ -135,3 +135,14 @@ def test_receiver_tells_uplink_drops_from_losses_on_the_way() -> None:
     rx.on_batch(decode_batch(encode_batch(up.restamp(b5))))
     assert rx.lost_batches == 1
     assert rx.batches == 3 and rx.frames == 3
+
+
+def test_gap_flag_survives_batches_sealed_before_the_next_send() -> None:
+    up = Uplink()
+    a = up.seal([_frame(0)])
+    b = up.seal([_frame(1)])
+    up.dropped(a)
+    up.seal([_frame(2)])            # sealed while b waits: must not clear the gap
+    sent = up.restamp(b)
+    assert sent.gap and sent.dropped_batches == 1
+    assert not up.restamp(up.seal([_frame(3)])).gap

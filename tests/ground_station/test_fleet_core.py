@@ -1,0 +1,130 @@
+"""The fleet core in memory: one pipeline per rover, sender time, silence, partition, sysids."""
+
+from __future__ import annotations
+
+import pytest
+
+from emulator.fleet_runtime import FleetEmulatorCore, rover_ids
+from emulator.mission import resolve_mission
+from ground_station.fleet_core import (
+    EventKind,
+    FleetCore,
+    RoverHealth,
+    assign_sysid,
+    owner_of,
+)
+from protocols.alerts import AlertKind, AlertState
+from protocols.downlink import Batch, Frame, Uplink, encode_batch
+
+T0_S = 1_800_000_000.0
+
+
+def _drive(fleet: FleetEmulatorCore, core: FleetCore, uplinks: list[Uplink], t_end_s: float,
+           skew_s: float = 0.0) -> list:
+    """Emulate to ``t_end_s`` in 20 ms batches, receive clock = sender clock + ``skew_s``."""
+    records = []
+    while fleet.t_s < t_end_s - 1e-9:
+        pairs = fleet.advance_to(fleet.t_s + 0.02)
+        per: dict[int, list[Frame]] = {}
+        for k, f in pairs:
+            per.setdefault(k, []).append(Frame(round((T0_S + f.t_s) * 1e6), f.arbitration_id,
+                                               f.data))
+        for k, frames in sorted(per.items()):
+            payload = encode_batch(uplinks[k].seal(frames))
+            got, _ = core.on_payload(fleet.ids[k], payload, T0_S + fleet.t_s + skew_s)
+            records += got
+    return records
+
+
+def test_each_rover_has_its_own_pipeline_and_a_short_names_its_rover() -> None:
+    fleet = FleetEmulatorCore(rover_ids(3), resolve_mission("patrol"), seed=1)
+    core = FleetCore()
+    ups = [Uplink() for _ in range(3)]
+    assert _drive(fleet, core, ups, 2.5) == []
+    assert sorted(core.rovers) == ["rover1", "rover2", "rover3"]
+    assert len({id(r.pipeline) for r in core.rovers.values()}) == 3
+    fleet.core("rover2").inject(3, "B", 0.3)
+    records = _drive(fleet, core, ups, 4.0)
+    shorts = [r for r in records if r.kind is AlertKind.SHORT_CIRCUIT]
+    assert shorts and {(r.rover, r.wheel) for r in shorts} == {("rover2", 3)}
+    assert any(r.state is AlertState.CONFIRMED for r in shorts)
+    # timestamps are the sender's
+    assert all(T0_S + 2.5 <= r.t <= T0_S + 4.0 for r in shorts)
+    health = core.summary()
+    assert health[RoverHealth.SHORT_CONFIRMED] == 1 and health[RoverHealth.OK] == 2
+    assert core.worst_first()[0][0].rover_id == "rover2"
+    assert [r.sysid for r in core.rovers.values()] == [1, 2, 3]
+
+
+def test_a_silent_rover_is_lost_on_its_own_clock_not_forgotten() -> None:
+    fleet = FleetEmulatorCore(rover_ids(1), resolve_mission("patrol"), seed=2)
+    core = FleetCore()
+    # the ground clock runs 100 s ahead of the rover's: silence is still timed correctly
+    _drive(fleet, core, [Uplink()], 2.5, skew_s=100.0)
+    last_rx = core.rovers["rover1"].last_rx_s
+    assert last_rx is not None
+    assert core.tick(last_rx + 0.2) == []
+    records = core.tick(last_rx + 0.5) + core.tick(last_rx + 1.5)
+    lost = [r for r in records if r.kind is AlertKind.TELEMETRY_LOST]
+    assert {r.wheel for r in lost} == {1, 2, 3, 4}
+    assert {r.state for r in lost} == {AlertState.SUSPECTED, AlertState.CONFIRMED}
+    assert "rover1" in core.rovers
+    assert core.summary()[RoverHealth.LOST] == 1
+
+
+def test_undecodable_and_damaged_batches_are_counted() -> None:
+    core = FleetCore()
+    records, events = core.on_payload("rover1", b"\x07garbage", 0.0)
+    assert records == [] and events == [] and core.counts.undecodable == 1
+    good = encode_batch(Batch(0, (Frame(1_000_000, 0x7FF, b"\x01"),)))
+    core.on_payload("rover1", good[:-1], 1.0)
+    rover = core.rovers["rover1"]
+    assert rover.receiver.damaged == 1 and rover.last_error is not None
+    assert "byte" in rover.last_error
+
+
+def test_rendezvous_moves_only_the_rovers_of_a_member_that_leaves() -> None:
+    rovers = [f"rover{k}" for k in range(1, 41)]
+    three = {r: owner_of(r, ["a", "b", "c"]) for r in rovers}
+    two = {r: owner_of(r, ["a", "c"]) for r in rovers}
+    assert set(three.values()) == {"a", "b", "c"}
+    for r in rovers:
+        if three[r] != "b":
+            assert two[r] == three[r]
+    assert owner_of("rover1", []) is None
+
+
+def test_partition_hands_off_and_takes_over() -> None:
+    rovers = [f"rover{k}" for k in range(1, 9)]
+    core = FleetCore(member="a")
+    core.set_members(["a", "b"])
+    payload = encode_batch(Batch(0, (Frame(1_000_000, 0x7FF, b""),)))
+    mine = [r for r in rovers if owner_of(r, ["a", "b"]) == "a"]
+    theirs = [r for r in rovers if r not in mine]
+    assert mine and theirs
+    for r in rovers:
+        core.on_payload(r, payload, 0.0)
+    assert sorted(core.rovers) == sorted(mine)
+    assert core.counts.not_mine == len(theirs)
+    # b dies: its rovers are taken over at their next batch
+    assert core.set_members(["a"]) == []
+    events = [e for r in theirs for e in core.on_payload(r, payload, 1.0)[1]]
+    assert {e.rover_id for e in events} == set(theirs)
+    assert {e.kind for e in events} == {EventKind.TAKEN_OVER}
+    # b is back: the same rovers go back to it
+    handed = core.set_members(["a", "b"])
+    assert {e.rover_id for e in handed} == set(theirs)
+    assert {e.kind for e in handed} == {EventKind.HANDED_OFF}
+    assert {e.member for e in handed} == {"b"}
+
+
+@pytest.mark.parametrize("rover,taken,base,expected", [
+    ("rover3", set(), 1, 3), ("rover3", {3}, 1, 1), ("alpha", {1, 2}, 1, 3),
+    ("rover0", set(), 10, 10), ("rover999", set(), 1, 1)])
+def test_sysids(rover: str, taken: set[int], base: int, expected: int) -> None:
+    assert assign_sysid(rover, taken, base) == expected
+
+
+def test_sysids_run_out() -> None:
+    with pytest.raises(ValueError):
+        assign_sysid("x", set(range(1, 251)))
