@@ -89,3 +89,26 @@ def test_on_transmit_sees_every_batch_sent_in_order() -> None:
     assert [item for _, item in delivered] == [k * 10 for k in seen]
     assert sorted(seen + dropped) == list(range(40))
     assert math.isinf(link.next_event_s())
+
+
+_IO = ("can", "zenoh", "pymavlink", "socket", "threading", "select", "asyncio", "subprocess")
+
+
+@pytest.mark.parametrize("module,baseline", [
+    ("protocols.downlink", None), ("protocols.link", None),
+    # these load what the pipeline and the emulator core already load (cantools -> can), no more
+    ("ground_station.fleet_core", "ground_station.pipeline"),
+    ("emulator.fleet_runtime", "emulator.runtime")])
+def test_fleet_cores_load_no_io(module: str, baseline: str | None) -> None:
+    import subprocess
+    import sys
+
+    def loaded(name: str | None) -> set[str]:
+        if name is None:
+            return set()
+        code = f"import sys, {name}; print(' '.join(m for m in {_IO!r} if m in sys.modules))"
+        return set(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                                  timeout=60, check=True).stdout.split())
+
+    assert loaded(module) <= loaded(baseline)
+    assert "zenoh" not in loaded(module) and "pymavlink" not in loaded(module)
