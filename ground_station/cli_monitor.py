@@ -79,6 +79,9 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
     parser.add_argument("--mcap", type=Path, default=None, metavar="FILE",
                         help="record the same Foxglove channels to an MCAP file")
     parser.add_argument("--quiet", action="store_true", help="no live view or status line")
+    from ground_station.fleet import add_fleet_monitor_arguments
+
+    add_fleet_monitor_arguments(parser)
 
 
 def snapshot_to_dict(snap: RoverSnapshot) -> dict[str, Any]:
@@ -214,6 +217,10 @@ def recording_failed(pipeline: MonitorPipeline, failure: Any, t_s: float) -> Ale
 
 
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, "source", "bus") == "zenoh":
+        from ground_station.fleet import run_fleet
+
+        return run_fleet(args)
     from protocols.bus import ReceiveStats, open_bus, recv_safe
     from protocols.recording import Recorder
 
