@@ -481,6 +481,10 @@ class RoverFdi:
         self._wheel(wheel)
         return self._conflict[wheel].state
 
+    def detector_verdict(self, wheel: int) -> WheelVerdict | None:
+        """The latest verdict of ``wheel``'s detector, or None before its first sample."""
+        return self._wheel(wheel).detector.verdict
+
     def temperature_c(self, wheel: int) -> float | None:
         """The latest winding temperature of ``wheel`` in degC, or None before any."""
         return self._wheel(wheel).temperature_c

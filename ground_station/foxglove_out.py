@@ -43,7 +43,8 @@ RESIDUAL_BAND_SIGMA = 3.0
 ESTIMATE_BAND_SIGMA = 1.96
 
 # foxglove.Log levels (foxglove schemas: UNKNOWN 0, DEBUG 1, INFO 2, WARNING 3, ERROR 4, FATAL 5)
-LOG_LEVEL = {AlertState.CLEARED: 2, AlertState.SUSPECTED: 3, AlertState.CONFIRMED: 4}
+LOG_LEVEL = {AlertState.CLEARED: 2, AlertState.SUSPECTED: 3, AlertState.CONFIRMED: 4,
+             AlertState.UPDATED: 4}
 
 
 class FoxgloveError(GroundStationError):

@@ -121,13 +121,12 @@ class MonitorPipeline:
             self._next_tick_s = t + TICK_PERIOD_S
         self.counts.alerts += len(out)
         if self.observers and (out or result.accepted):
-            if stream is not None:
-                # The stream monitor may release a wheel's sample one frame later: observers
-                # see the sample the detector has just used, with its own time.
-                t_rel = stream.release_t_s if stream.release_t_s is not None else t
-                self._notify(t_rel, stream.release, out)
-            else:
-                self._notify(t, sample if result.accepted else None, out)
+            # The stream monitor may hand a wheel's sample to the detector a frame later (or
+            # hold it): the verdict is the one of the sample the detector has just used.
+            verdict = None
+            if stream is not None and isinstance(stream.release, MotorSample):
+                verdict = self.fdi.detector_verdict(int(stream.release.wheel))
+            self._notify(t, sample if result.accepted else None, out, verdict)
         return out
 
     def _on_stream(self, t: float, stream: StreamVerdict) -> list[AlertRecord]:
@@ -152,12 +151,8 @@ class MonitorPipeline:
             self._notify(t, None, out)
         return out
 
-    def _notify(self, t_s: float, sample: Sample | None, alerts: list[AlertRecord]) -> None:
-        verdict = None
-        if isinstance(sample, MotorSample):
-            verdict = getattr(self.fdi._wheel(int(sample.wheel)).detector, "verdict", None)
-            if verdict is not None and verdict.t_s != t_s:
-                verdict = None  # a stale sample: the detector did not run
+    def _notify(self, t_s: float, sample: Sample | None, alerts: list[AlertRecord],
+                verdict: WheelVerdict | None = None) -> None:
         event = PipelineEvent(t_s, sample, verdict, tuple(alerts))
         for observer in self.observers:
             observer(event)

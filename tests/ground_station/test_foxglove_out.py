@@ -114,7 +114,8 @@ def test_alert_levels_and_log_fields() -> None:
         rec = AlertRecord("rover1", 3, AlertKind.SHORT_CIRCUIT, state, "A", 0.2, 12.5,
                           "statistic 1.2", seq=7)
         levels[state] = alert_payload(rec)
-    assert [levels[s]["level"] for s in AlertState] == [3, 4, 2]  # WARNING, ERROR, INFO
+    # WARNING, ERROR (confirmed and updated), INFO
+    assert [levels[s]["level"] for s in AlertState] == [3, 4, 4, 2]
     log = levels[AlertState.CONFIRMED]
     assert log["timestamp"] == {"sec": 12, "nsec": 500_000_000}
     assert log["name"] == "rover1/wheel3" and log["line"] == 7
@@ -159,10 +160,15 @@ def test_replay_mcap_holds_every_frame_and_alert(tmp_path: Path,
     assert channels == {s.topic: s.schema_name for s in channel_specs("rover1")}
     snap = expected.pipeline.fdi.snapshot()
     for w in WHEELS:
-        accepted = sum(n for k, n in expected.pipeline.counts.verdicts[w].items()
-                       if k in ("ok", "ok_some_lost", "initial"))
+        # Every MotorTelemetry frame of the wheel (its MotorThermal frames count as the wheel's
+        # too in the checker's verdicts, but are no telemetry samples).
+        accepted = sum(f.arbitration_id == 0x200 + w for f in frames)
         assert counts[f"/rover/rover1/wheel/{w}/telemetry"] == accepted
-        assert counts[f"/rover/rover1/wheel/{w}/diagnosis"] == snap.wheel(w).frames == accepted
+        # The stream check hands each sample on when the next frame of its wheel arrives (a
+        # second frame with the same counter and other content must not have been used), so
+        # the last sample of the log has not reached the detector.
+        assert counts[f"/rover/rover1/wheel/{w}/diagnosis"] == snap.wheel(w).frames \
+            == accepted - 1
     assert counts["/rover/rover1/pose"] == sum(f.arbitration_id == ROVER_POSE_ID for f in frames)
     assert len(alert_texts) == len(expected.alerts)
     assert [t.split(":")[0] for t in alert_texts] == [r.headline() for r in expected.alerts]

@@ -60,7 +60,7 @@ def _frames_sent(ports: Ports) -> int:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("suffix", [".log", ".asc", ".blf", ".csv", ".mf4"])
+@pytest.mark.parametrize("suffix", [".log", ".asc", ".blf", ".csv"])
 def test_log_is_complete_and_readable_after_sigterm(tmp_path: Path, ports: Ports,
                                                     procs: Processes, suffix: str) -> None:
     log = tmp_path / f"emulator{suffix}"

@@ -19,7 +19,7 @@ from protocols.downlink import decode_batch
 from protocols.fleet_net import FleetNet, open_fleet_session
 from protocols.telemetry import motor_telemetry_id
 from tests.integration.conftest import Ports, Processes, free_tcp_port, run_cli, wait_for
-from tests.integration.test_loopback import MavlinkListener
+from tests.integration.scenario_end_to_end import MavlinkListener
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
