@@ -25,8 +25,8 @@ import numpy as np
 import numpy.typing as npt
 from filterpy.kalman import KalmanFilter
 
-from ground_station.detector import NominalMotor
 from ground_station.errors import ConfigError
+from protocols.motor import NominalMotor
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -45,11 +45,13 @@ class _Stop:
 
 
 def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
+    from ground_station.motor_file import add_motor_argument
     from protocols.bus import add_bus_arguments
     from protocols.zenoh_config import MONITOR_PORT
 
     add_bus_arguments(parser)
     parser.add_argument("--rover", default=DEFAULT_ROVER_ID, help="rover id (default rover1)")
+    add_motor_argument(parser)
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="stop after this many seconds (default: until SIGINT)")
     parser.add_argument("--alerts", default=None, metavar="FILE",
@@ -225,7 +227,9 @@ def run(args: argparse.Namespace) -> int:
     from protocols.recording import Recorder
 
     _check(args)
-    pipeline = MonitorPipeline(args.rover)
+    from ground_station.motor_file import fdi_config
+
+    pipeline = MonitorPipeline(args.rover, fdi_config(args.motor))
     foxglove: Any = None
     if args.foxglove is not None or args.mcap is not None:
         from ground_station.foxglove_out import FoxgloveSink

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from ground_station.errors import GroundStationError
+from ground_station.fdi import FdiConfig
 from ground_station.logread import (
     GZIP_SUFFIXES,
     READ_SUFFIXES,
@@ -39,6 +40,7 @@ from ground_station.logread import (
     RecordedLog,
     check_log_path,
 )
+from ground_station.motor_file import add_motor_argument, fdi_config
 from ground_station.pipeline import MonitorPipeline, Observer
 from protocols.alerts import AlertRecord, to_json
 from protocols.keys import DEFAULT_ROVER_ID, check_rover_id
@@ -84,6 +86,7 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
     parser.add_argument("--alerts", default=None, metavar="FILE",
                         help="write the alert records as JSON lines ('-' for stdout)")
     parser.add_argument("--rover", default=DEFAULT_ROVER_ID, help="rover id (default rover1)")
+    add_motor_argument(parser)
     parser.add_argument("--to-bus", action="store_true",
                         help="re-publish the frames onto a bus in time (see bus arguments)")
     parser.add_argument("--speed", type=float, default=None, metavar="X",
@@ -96,7 +99,8 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
 
 
 def replay(path: Path, rover_id: str = DEFAULT_ROVER_ID, progress: bool = False,
-           on_frame: Any = None, observers: Sequence[Observer] = ()) -> ReplayResult:
+           on_frame: Any = None, observers: Sequence[Observer] = (),
+           config: FdiConfig | None = None) -> ReplayResult:
     """Run the monitor pipeline over every frame of ``path``; see the module docstring.
 
     ``observers`` are passed to the pipeline (see :class:`MonitorPipeline`). Raises
@@ -104,7 +108,7 @@ def replay(path: Path, rover_id: str = DEFAULT_ROVER_ID, progress: bool = False,
     inside the log is reported in the result, never raised.
     """
     log = RecordedLog(path)
-    pipeline = MonitorPipeline(rover_id, observers=observers)
+    pipeline = MonitorPipeline(rover_id, config, observers=observers)
     alerts: list[AlertRecord] = []
     started = time.perf_counter()
     bar = _Progress(path) if progress else None
@@ -183,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
     if args.speed is not None and not args.to_bus:
         raise ReplayError("--speed needs --to-bus")
     check_log_path(args.log)
+    config = fdi_config(args.motor)
     show = not args.no_progress and sys.stderr.isatty() and \
         args.log.stat().st_size >= PROGRESS_MIN_BYTES
     observers: list[Any] = []
@@ -194,7 +199,7 @@ def run(args: argparse.Namespace) -> int:
             observers.append(FoxgloveSink(args.rover, mcap_path=args.mcap))
         sender = _BusSender(args) if args.to_bus else None
         result = replay(args.log, args.rover, progress=show, on_frame=sender,
-                        observers=observers)
+                        observers=observers, config=config)
     finally:
         if sender is not None:
             sender.close()

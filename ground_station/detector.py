@@ -59,6 +59,7 @@ from enum import Enum
 
 from ground_station.errors import ConfigError
 from protocols.domain import ShortModel
+from protocols.motor import NominalMotor
 
 
 class WheelStatus(Enum):
@@ -71,42 +72,10 @@ class WheelStatus(Enum):
 
 
 @dataclass(frozen=True)
-class NominalMotor:
-    """Nominal motor constants, the paper's Table I (Lynxmotion 12 V gear-motor).
-
-    Duplicated here on purpose (the ground station never imports the emulator): R 4 ohm,
-    L 0.1 mH, Kt 0.35 N m/A, Ke 0.35 V s/rad, b 0.008 N m s/rad, J 0.005 kg m^2, load 0.05 N m.
-    """
-
-    resistance_ohm: float = 4.0
-    inductance_h: float = 0.1e-3
-    emf_constant_v_s_rad: float = 0.35
-    torque_constant_nm_a: float = 0.35
-    viscous_friction_nm_s_rad: float = 0.008
-    inertia_kg_m2: float = 0.005
-    load_torque_nm: float = 0.05
-
-    def __post_init__(self) -> None:
-        for name in (
-            "resistance_ohm",
-            "inductance_h",
-            "emf_constant_v_s_rad",
-            "torque_constant_nm_a",
-            "inertia_kg_m2",
-        ):
-            value = getattr(self, name)
-            if not math.isfinite(value) or value <= 0.0:
-                raise ConfigError(f"{name} must be a positive finite number, got {value!r}")
-        for name in ("viscous_friction_nm_s_rad", "load_torque_nm"):
-            value = getattr(self, name)
-            if not math.isfinite(value) or value < 0.0:
-                raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
-
-
-@dataclass(frozen=True)
 class DetectorConfig:
     """Settings of :class:`WheelDetector`; units in the names, rates per telemetry second."""
 
+    #: The nominal motor (``protocols.motor``; Table I unless a motor file says otherwise).
     motor: NominalMotor = field(default_factory=NominalMotor)
     #: Telemetry seconds of (assumed healthy) data used to learn the baseline before testing.
     calibration_s: float = 2.0

@@ -58,6 +58,10 @@ class EstimatorConfig:
     decide_sigma: float = 4.0
     #: A block is used only where a regressor's mean stands this many noise sigmas clear.
     excitation_sigma: float = 5.0
+    #: Blocks whose innovation exceeds this many sigmas are not learnt from; this many in a
+    #: row make the filter re-learn (the motor changed).
+    outlier_sigma: float = 5.0
+    relearn_after_outliers: int = 3
     #: Fraction of the per-sample parity variance a block mean keeps (model error).
     model_error_fraction: float = 0.02
     #: Smallest per-sample parity noise assumed (V), should the caller pass none.
@@ -129,6 +133,7 @@ class MotorEstimator:
         self._blocks = 0
         self._temperature_c: float | None = None
         self._var_i = self._var_w = 0.0  # per-sample sensor noise of I and w (running)
+        self._outliers = 0
         self._noise_blocks = 0
         self._clear_block()
 
@@ -219,6 +224,14 @@ class MotorEstimator:
         # quantisation), which does not average away: a part of the per-sample variance is
         # kept whatever the block length (with 1/n alone the filter was over-confident).
         s = sigma_v * sigma_v * (1.0 / n + self.config.model_error_fraction) + x0 * px0 + x1 * px1
+        if e * e > c.outlier_sigma * c.outlier_sigma * s:
+            # A block the filter cannot explain (a short that switched inside it, a step):
+            # not learnt from. Several in a row mean the motor changed: re-learn it.
+            self._outliers += 1
+            if self._outliers >= c.relearn_after_outliers:
+                self.widen()
+            return False
+        self._outliers = 0
         k0, k1 = px0 / s, px1 / s
         # No bias compensation from the differences' variance: in a closed loop the current
         # and speed move from sample to sample for real (speed loop, rough ground), and taking
@@ -281,6 +294,11 @@ def assess(est: ParameterEstimate, motor: NominalMotor = TABLE_I,
         r_lo = motor.resistance_band_ohm()[0]
     sk = max(est.emf_sigma_v_s_rad, 1e-12)
     sr = max(est.resistance_sigma_ohm, 1e-12)
+    if (est.resistance_ohm <= 0.0 or est.emf_constant_v_s_rad <= 0.0
+            or est.emf_constant_v_s_rad > k0 * (1.0 + tol) + decide_sigma * sk):
+        # No short raises Ke, and no motor has R <= 0: the data do not fit eq. 2 with constant
+        # parameters (a short that comes and goes, a sensor fault). No verdict from this.
+        return Assessment(None, None, None, 0.0, 0.0, not est.temperature_known)
     z_k = (k_lo - est.emf_constant_v_s_rad) / sk
     z_r = (r_lo - est.resistance_ohm) / sr
     ambient = not est.temperature_known

@@ -48,10 +48,10 @@ from ground_station.detector import (
 )
 from ground_station.errors import ConfigError, WheelError
 from ground_station.estimator import Assessment, EstimatorConfig, MotorEstimator, assess
+from ground_station.intermittent import IntermittencyTracker
 from ground_station.lifecycle import AlertLifecycle, AlertSequence, LifecycleConfig, Phase
 from protocols.alerts import AlertKind, AlertRecord, AlertState
 from protocols.domain import ShortModel
-from protocols.motor import TABLE_I, NominalMotor
 
 WHEELS = (1, 2, 3, 4)
 
@@ -84,11 +84,13 @@ class FdiConfig:
     """Settings of :class:`RoverFdi` (telemetry seconds)."""
 
     detector: DetectorConfig = field(default_factory=DetectorConfig)
-    #: The nominal motor every wheel is judged against, and its parameter estimator.
-    motor: NominalMotor = TABLE_I
+    #: The parameter estimator; the nominal motor every wheel is judged against is
+    #: ``detector.motor``.
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     #: Consecutive estimator blocks outside the nominal band before that counts as a short.
     nominal_hold_blocks: int = 5
+    #: An intermittent short stays open this long after its last shorted sample.
+    intermittent_hold_s: float = 5.0
     short_lifecycle: LifecycleConfig = field(default_factory=LifecycleConfig)
     lost_lifecycle: LifecycleConfig = field(default_factory=_lost_lifecycle)
     corrupt_lifecycle: LifecycleConfig = field(default_factory=_corrupt_lifecycle)
@@ -209,11 +211,15 @@ class _Wheel:
         self.torque_tried = False
         self.model: ShortModel | None = None
         self.ratio: float | None = None
-        self.estimator = MotorEstimator(config.motor, config.estimator)
+        self.estimator = MotorEstimator(config.detector.motor, config.estimator)
         self.assessment: Assessment | None = None
         self.nominal_run = 0
         self.last_nominal: Assessment | None = None
         self.changed = False
+        self.tracker = IntermittencyTracker()
+        self.votes: dict[ShortModel, int] = {ShortModel.A: 0, ShortModel.B: 0}
+        self.pattern: str | None = None
+        self.duty: float | None = None
         self.temperature_c: float | None = None
         self.held = False  # samples withheld: the stream is inconsistent
 
@@ -291,7 +297,7 @@ class RoverFdi:
             ws.nominal_run = 0
         ws.changed = change
         if ws.estimator.update(t_s, current_a, speed_rad_s, voltage_v, verdict.noise_v):
-            ws.assessment = assess(ws.estimator.estimate, self.config.motor,
+            ws.assessment = assess(ws.estimator.estimate, self.config.detector.motor,
                                    self.config.estimator.decide_sigma,
                                    self.config.detector.max_ratio, self._peer_resistance(ws))
             ws.nominal_run = ws.nominal_run + 1 if ws.assessment.model is not None else 0
@@ -309,27 +315,70 @@ class RoverFdi:
             # and the present delta; it follows a growing short. Until then the change fit's
             # delta (relative to the motor just before the change) stands.
             model, ratio, ready = named_by.model, named_by.ratio, True
+        model, ratio, ready, pattern, duty = self._pattern(
+            ws, verdict, t_s, current_a, speed_rad_s, change, model, ratio, ready)
         ws.model, ws.ratio = model, ratio
+        ws.pattern, ws.duty = pattern, duty
+        # An intermittent short stays open through its off times (while it keeps making
+        # contact), instead of clearing and re-raising with every cycle.
+        held_open = (pattern == "intermittent" and ws.short.state is not None
+                     and t_s - ws.tracker.last_on_t_s <= self.config.intermittent_hold_s)
         # A suspicion names the model and ratio only once the choice is decisive: the first
         # guess right after onset is often the wrong model (both explain a mean shift).
         named = ready or ws.short.state is AlertState.SUSPECTED
         rec = ws.short.update(
             t_s,
-            change or nominal is not None,
+            change or nominal is not None or held_open,
             ready=ready,
             model=None if model is None or not named else model.value,
             ratio=ratio if named else None,
             detail=lambda: _short_detail(verdict, log_odds, ws.torque_llr, nominal,
                                          ws.estimator),
+            pattern=pattern if named else None,
+            duty=duty if named else None,
         )
         if rec is not None:
             out.append(rec)
         return out
 
+    def _pattern(
+        self, ws: _Wheel, verdict: WheelVerdict, t_s: float, current_a: float,
+        speed_rad_s: float, change: bool, model: ShortModel | None, ratio: float | None,
+        ready: bool,
+    ) -> tuple[ShortModel | None, float | None, bool, str | None, float | None]:
+        """Steady or intermittent: during an open episode each sample is judged shorted or not
+        against the frozen baseline; an intermittent short is sized on its shorted samples,
+        and its model is the one its contacts chose most often (each contact is its own
+        change, and one contact alone may not decide)."""
+        if ws.short.state is None and not change:
+            # Between contacts the record is kept a while: a short contact may relax its
+            # suspicion before the next one comes.
+            if ws.tracker.samples and (
+                    t_s - ws.tracker.last_on_t_s > self.config.intermittent_hold_s):
+                ws.tracker.reset()
+                ws.votes = {ShortModel.A: 0, ShortModel.B: 0}
+            return model, ratio, ready, None, None
+        ws.tracker.update(t_s, verdict.residual_v, verdict.residual_sigma_v, current_a,
+                          speed_rad_s, verdict.resistance_ohm, verdict.emf_constant_v_s_rad)
+        if model is not None and ready:
+            ws.votes[model] += 1
+        if not ws.tracker.intermittent:
+            return model, ratio, ready, "steady", None
+        voted = ws.tracker.choose(self.config.detector.max_ratio, self.config.detector.model_margin)
+        if voted is None and any(ws.votes.values()):
+            voted = max(ws.votes, key=lambda m: ws.votes[m])
+        voted = voted or model
+        if voted is None:
+            return model, ratio, ready, "intermittent", ws.tracker.duty
+        on_ratio = ws.tracker.ratio(voted)
+        if on_ratio is not None:
+            ratio = min(max(on_ratio, 0.0), self.config.detector.max_ratio)
+        return voted, ratio, True, "intermittent", ws.tracker.duty
+
     def _peer_resistance(self, ws: _Wheel) -> float | None:
         """Median resistance estimate of the rover's other wheels that are judged healthy and
         well estimated (they share the ambient), or None with fewer than two."""
-        tol = self.config.motor.tolerance_rel * self.config.motor.resistance_ohm
+        tol = self.config.detector.motor.tolerance_rel * self.config.detector.motor.resistance_ohm
         vals = sorted(
             o.estimator.estimate.resistance_ohm for o in self._wheels.values()
             if o is not ws and o.assessment is not None and o.assessment.model is None

@@ -138,17 +138,19 @@ class AlertLifecycle:
     def last_record(self) -> AlertRecord | None:
         return self._last_record
 
-    def _moved(self, t_s: float, model: str | None, ratio: float | None) -> bool:
+    def _moved(self, t_s: float, model: str | None, ratio: float | None,
+               pattern: str | None = None) -> bool:
         c, last = self.config, self._last_record
         if last is None or c.update_ratio_step <= 0 or t_s - last.t + _EPS_S < c.update_min_s:
             return False
-        if model is not None and model != last.model:
+        if (model is not None and model != last.model) or (
+                pattern is not None and pattern != last.pattern):
             return True
         return (ratio is not None and (last.ratio is None
                                        or abs(ratio - last.ratio) >= c.update_ratio_step))
 
-    def _event(self, t_s: float, active: bool, ready: bool,
-               model: str | None = None, ratio: float | None = None) -> Event | None:
+    def _event(self, t_s: float, active: bool, ready: bool, model: str | None = None,
+               ratio: float | None = None, pattern: str | None = None) -> Event | None:
         c = self.config
         held = t_s - self._since + _EPS_S
         if self.phase is Phase.IDLE:
@@ -164,7 +166,7 @@ class AlertLifecycle:
             return None
         if not active and held >= c.clear_hold_s:
             return Event.CLEAR
-        if active and self._moved(t_s, model, ratio):
+        if active and self._moved(t_s, model, ratio, pattern):
             return Event.UPDATE
         return None
 
@@ -176,6 +178,8 @@ class AlertLifecycle:
         model: str | None = None,
         ratio: float | None = None,
         detail: str | Callable[[], str] = "",
+        pattern: str | None = None,
+        duty: float | None = None,
     ) -> AlertRecord | None:
         """Advance to telemetry time ``t_s`` with the input's activity; return a record or None.
 
@@ -195,7 +199,7 @@ class AlertLifecycle:
             self._since = t_s
         if ratio is not None and not (math.isfinite(ratio) and 0.0 <= ratio < 1.0):
             ratio = None
-        event = self._event(t_s, active, ready, model, ratio)
+        event = self._event(t_s, active, ready, model, ratio, pattern)
         if event is None:
             return None
         phase, state = TRANSITIONS[(self.phase, event)]
@@ -215,6 +219,8 @@ class AlertLifecycle:
             t=t_s,
             detail=detail if isinstance(detail, str) else detail(),
             seq=self.sequence.take(),
+            pattern=pattern if state is not AlertState.CLEARED else None,
+            duty=duty if state is not AlertState.CLEARED else None,
         )
         self._last_record = record
         return record

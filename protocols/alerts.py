@@ -20,6 +20,9 @@ Fields (all always present, in this order):
             the transition happened
 ``detail``  free text for people (may be empty)
 ``seq``     transition counter of this ground station, from 0
+``pattern`` short circuits: ``"steady"``, or ``"intermittent"`` for a short that makes and
+            breaks contact (``ratio`` is then delta while it is shorted), else ``None``
+``duty``    intermittent shorts: the fraction of the time it is shorted, else ``None``
 
 Records are frozen dataclasses; :func:`to_json` / :func:`from_json` are exact inverses.
 """
@@ -53,7 +56,12 @@ class AlertState(Enum):
 #: A confirmed short is re-reported (``updated``) when its ratio moves by this much.
 UPDATE_RATIO_STEP = 0.05
 
-FIELDS = ("rover", "wheel", "kind", "state", "model", "ratio", "t", "detail", "seq")
+FIELDS = ("rover", "wheel", "kind", "state", "model", "ratio", "t", "detail", "seq", "pattern",
+          "duty")
+#: Fields a record from an older ground station may lack (they read as None).
+OPTIONAL_FIELDS = ("pattern", "duty")
+#: Values of ``pattern``.
+PATTERNS = ("steady", "intermittent")
 
 
 @dataclass(frozen=True)
@@ -69,6 +77,8 @@ class AlertRecord:
     t: float
     detail: str = ""
     seq: int = 0
+    pattern: str | None = None
+    duty: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.rover, str) or not self.rover:
@@ -83,6 +93,10 @@ class AlertRecord:
             raise AlertRecordError(f"ratio must be in [0, 1) or None, got {self.ratio!r}")
         if not math.isfinite(self.t):
             raise AlertRecordError("t must be finite")
+        if self.pattern is not None and self.pattern not in PATTERNS:
+            raise AlertRecordError(f"pattern must be one of {', '.join(PATTERNS)} or None")
+        if self.duty is not None and not (math.isfinite(self.duty) and 0 < self.duty <= 1):
+            raise AlertRecordError(f"duty must be in (0, 1] or None, got {self.duty!r}")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -99,6 +113,10 @@ class AlertRecord:
             text += f", model {self.model}"
         if self.ratio is not None:
             text += f", {self.ratio * 100:.0f} %"
+        if self.pattern == "intermittent":
+            text += ", intermittent"
+            if self.duty is not None:
+                text += f" ({self.duty * 100:.0f} % of the time)"
         return text
 
 
@@ -109,7 +127,7 @@ def to_json(record: AlertRecord) -> str:
 
 def from_dict(d: dict[str, Any]) -> AlertRecord:
     """Parse a dict with exactly the record's fields; raise :class:`AlertRecordError`."""
-    if not isinstance(d, dict) or set(d) != set(FIELDS):
+    if not isinstance(d, dict) or not set(FIELDS) - set(OPTIONAL_FIELDS) <= set(d) <= set(FIELDS):
         raise AlertRecordError(f"alert record needs exactly the fields {', '.join(FIELDS)}")
     try:
         return AlertRecord(
@@ -122,6 +140,8 @@ def from_dict(d: dict[str, Any]) -> AlertRecord:
             t=float(d["t"]),
             detail=str(d["detail"]),
             seq=int(d["seq"]),
+            pattern=d.get("pattern"),
+            duty=None if d.get("duty") is None else float(d["duty"]),
         )
     except (TypeError, ValueError) as exc:
         if isinstance(exc, AlertRecordError):

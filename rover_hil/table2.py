@@ -42,7 +42,8 @@ from emulator.mission import builtin_mission
 from emulator.sensors import SensorNoise, measure
 from emulator.sim import BatchRoverSim, Trace
 from ground_station.baseline import BaselineConfig, batch_residuals
-from ground_station.detector import NominalMotor, WheelDetector
+from ground_station.detector import WheelDetector
+from protocols.motor import NominalMotor
 from rover_hil.campaign import quantise_telemetry
 
 FloatArray = npt.NDArray[np.float64]

@@ -16,7 +16,8 @@ from ground_station.detector import (
     WheelDetector,
     WheelStatus,
 )
-from ground_station.errors import ConfigError, GroundStationError
+from ground_station.errors import ConfigError
+from protocols.motor import MotorFileError
 
 ONSET_S = 5.0
 N_WHEELS = 6
@@ -121,7 +122,7 @@ def test_reset_restarts_calibration() -> None:
 def test_bad_config_is_refused(change: dict[str, float]) -> None:
     with pytest.raises(ConfigError):
         dataclasses.replace(DetectorConfig(), **change)
-    with pytest.raises(GroundStationError):
+    with pytest.raises(MotorFileError):
         NominalMotor(resistance_ohm=-1.0)
     with pytest.raises(ValueError):
         NominalMotor(inertia_kg_m2=0.0)

@@ -1,0 +1,150 @@
+"""Shorts that come and go: which samples are shorted, how often, and delta while shorted.
+
+A cracked turn makes and breaks contact. Averaged over time, such a short looks like a small
+steady one (its delta times the fraction of the time it is shorted), and a detector that only
+averages reports the wrong size. :class:`IntermittencyTracker` looks at each sample of an open
+short-circuit episode against the healthy baseline the sequential test froze: a sample whose
+parity residual lies ``on_sigma`` sigmas on the short's side is shorted. Runs of at least
+``debounce`` samples make the on/off sequence; a short that has switched off and on again
+``min_cycles`` times, with a duty cycle below ``max_duty``, is ``intermittent``, and its delta is
+fitted on the shorted samples alone (Model A: residual ``-delta R I``; Model B:
+``-(delta (R I + 2 Ke w) - delta^2 Ke w)``, eq. 6 expanded, a few fixed-point steps).
+
+Pure: no I/O, telemetry time only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from protocols.domain import ShortModel
+
+
+@dataclass(frozen=True)
+class IntermittencyConfig:
+    """When a short counts as intermittent."""
+
+    on_sigma: float = 4.0
+    debounce: int = 2
+    min_cycles: int = 2
+    max_duty: float = 0.9
+    min_samples: int = 20
+    #: The shorted samples' mean residual must lie this many sigmas out.
+    separation_sigma: float = 6.0
+
+
+class IntermittencyTracker:
+    """One wheel's on/off record during an open short-circuit episode; see the module docs."""
+
+    def __init__(self, config: IntermittencyConfig | None = None) -> None:
+        self.config = config or IntermittencyConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        self.samples = 0
+        self.shorted = 0
+        self.cycles = 0  # completed off -> on switches after the first contact
+        self.last_on_t_s = -math.inf
+        self._state: bool | None = None  # debounced
+        self._run_state: bool | None = None
+        self._run = 0
+        # Moment sums over shorted samples: e a, a a (a = R I); e p, p p, e c, p c, c c.
+        self._ea = self._aa = self._ep = self._pp = self._ec = self._pc = self._cc = 0.0
+        self._ee = self._ss = 0.0
+        self._on_z = self._off_z = 0.0  # sums of residual / sigma, shorted and not
+
+    def update(self, t_s: float, residual_v: float, sigma_v: float, current_a: float,
+               speed_rad_s: float, resistance_ohm: float, emf_v_s_rad: float) -> None:
+        """One sample of the episode: residual and its sigma against the frozen baseline."""
+        c = self.config
+        self.samples += 1
+        on = residual_v < -c.on_sigma * sigma_v
+        if not on:
+            self._off_z += residual_v / sigma_v if sigma_v > 0 else 0.0
+        else:
+            self._on_z += residual_v / sigma_v if sigma_v > 0 else 0.0
+        if on:
+            self.last_on_t_s = t_s
+            self.shorted += 1
+            a = resistance_ohm * current_a
+            cw = emf_v_s_rad * speed_rad_s
+            p = a + 2.0 * cw
+            self._ee += residual_v * residual_v
+            self._ss += sigma_v * sigma_v
+            self._ea += residual_v * a
+            self._aa += a * a
+            self._ep += residual_v * p
+            self._pp += p * p
+            self._ec += residual_v * cw
+            self._pc += p * cw
+            self._cc += cw * cw
+        if on == self._run_state:
+            self._run += 1
+        else:
+            self._run_state, self._run = on, 1
+        if self._run >= c.debounce and self._state is not on:
+            if on and self._state is False:
+                self.cycles += 1
+            self._state = on
+
+    @property
+    def duty(self) -> float | None:
+        """Fraction of the episode's samples that were shorted, or None before any."""
+        return self.shorted / self.samples if self.samples else None
+
+    @property
+    def intermittent(self) -> bool:
+        c = self.config
+        duty = self.duty
+        if not (self.samples >= c.min_samples and self.cycles >= c.min_cycles
+                and duty is not None and 0.0 < duty <= c.max_duty):
+            return False
+        # Two clearly separate states: shorted samples far out, the others near healthy. A
+        # steady or growing short near the threshold flickers across it and is not that.
+        off = self.samples - self.shorted
+        mean_on = self._on_z / self.shorted
+        mean_off = self._off_z / off if off else 0.0
+        return mean_on <= -c.separation_sigma and mean_off >= -c.on_sigma / 2.0
+
+    def choose(self, max_ratio: float = 0.95, margin: float = 2.0) -> ShortModel | None:
+        """The model the shorted samples fit better, or None while they cannot tell.
+
+        A residual that would need ``delta > max_ratio`` under Model A (``|shift_A| <= R I``) is
+        Model B whatever else; otherwise the residual sums of squares of the two fits are
+        compared in units of the samples' own variance.
+        """
+        d_a = -self._ea / self._aa if self._aa > 0.0 else None
+        d_b = self.ratio(ShortModel.B)
+        if d_a is None or d_b is None or self.shorted < 2:
+            return None
+        if d_a > max_ratio:
+            return ShortModel.B
+        rss_a = self._ee + 2.0 * d_a * self._ea + d_a * d_a * self._aa
+        # Model B: e ~ -(d p - d^2 c)  ->  rss = sum (e + d p - d^2 c)^2, from the moment sums
+        # that the fit keeps (the quartic term needs sum c^2 only).
+        rss_b = (self._ee + 2.0 * d_b * self._ep - 2.0 * d_b * d_b * self._ec
+                 + d_b * d_b * self._pp - 2.0 * d_b ** 3 * self._pc + d_b ** 4 * self._cc)
+        var = self._ss / self.shorted
+        if var <= 0.0:
+            return None
+        log_odds = (rss_b - rss_a) / (2.0 * var)
+        if log_odds >= margin:
+            return ShortModel.A
+        if log_odds <= -margin:
+            return ShortModel.B
+        return None
+
+    def ratio(self, model: ShortModel) -> float | None:
+        """Delta while shorted under ``model`` (least squares on the shorted samples)."""
+        if model is ShortModel.A:
+            return -self._ea / self._aa if self._aa > 0.0 else None
+        if self._pp <= 0.0:
+            return None
+        d = -self._ep / self._pp
+        for _ in range(4):
+            den = self._pp - 2.0 * d * self._pc + d * d * self._cc
+            if den <= 0.0:
+                break
+            d = -(self._ep - d * self._ec) / den
+        return d
