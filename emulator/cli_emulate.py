@@ -147,7 +147,10 @@ def _faults(args: argparse.Namespace) -> list[Fault]:
 
 def _check(args: argparse.Namespace) -> None:
     check_rover_id(args.rover)
-    check_rate(args.rate)
+    try:
+        check_rate(args.rate)
+    except ParameterError as exc:
+        raise ParameterError(f"--{exc}") from None
     if not (math.isfinite(args.speed) and args.speed >= 0):
         raise ParameterError(f"--speed must be >= 0, got {args.speed}")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):

@@ -162,6 +162,8 @@ def _emulate_args(*argv: str) -> argparse.Namespace:
     (["--fault", "wheel=2.9,model=B,ratio=0.3"],
      "--fault wheel=2.9,model=B,ratio=0.3: wheel must be an integer 1-4"),
     (["--fault", "wheel=2,model=B,ratio=0.3,at=1e308"], "at must be a number in [0, 1e+06]"),
+    (["--fault", "wheel=2,kind=wear"], "kind must be one of short_circuit, friction"),
+    (["--rate", "5000"], "--rate must be 10-1000 Hz, got 5000.0"),
 ])
 def test_option_combinations_and_values_are_refused(argv: list[str], message: str) -> None:
     args = _emulate_args(*argv)
