@@ -321,6 +321,7 @@ def _open_control(args: argparse.Namespace) -> tuple[Any, Any]:
         create_session_credentials,
         loopback_config,
         remove_session_credentials,
+        remove_stale_session_credentials,
     )
 
     port = check_port(args.zenoh_port)
@@ -336,6 +337,8 @@ def _open_control(args: argparse.Namespace) -> tuple[Any, Any]:
         if credential is not None:
             remove_session_credentials(*credential)
         raise
+    if credential is None:  # we hold the port: a credential file for it is a dead one's
+        remove_stale_session_credentials(port)
     if args.zenoh_insecure:
         print(f"warning: --zenoh-insecure: any local account can inject faults on "
               f"tcp/127.0.0.1:{port}", file=sys.stderr)

@@ -153,17 +153,47 @@ def remove_session_credentials(path: Path, auth: UserPassword) -> None:
         pass
 
 
+def _writer_alive(auth: UserPassword) -> bool:
+    """Whether the process that wrote a session credential (user ``emulator-<pid>``) runs."""
+    _, _, pid_text = auth.user.rpartition("-")
+    if not pid_text.isdigit():
+        return False
+    try:
+        os.kill(int(pid_text), 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True
+
+
 def find_session_credentials(port: int, environ: dict[str, str] | None = None
                              ) -> UserPassword | None:
-    """The session credential of the emulator on ``port``, if this user can read one."""
+    """The session credential of the emulator on ``port``, if this user can read one and the
+    emulator that wrote it still runs (a killed one leaves its file behind)."""
     try:
         path = session_credentials_path(port, environ)
         if not path.is_file():
             return None
         check_private_file(path, "session credential file")
-        return read_credentials_file(path)
+        auth = read_credentials_file(path)
     except (OSError, ZenohSetupError):
         return None
+    return auth if _writer_alive(auth) else None
+
+
+def remove_stale_session_credentials(port: int, environ: dict[str, str] | None = None
+                                     ) -> bool:
+    """Remove the credential file of ``port`` left by an emulator that no longer runs (call it
+    once this process holds the port); return whether one was removed."""
+    try:
+        path = session_credentials_path(port, environ)
+        if path.is_file() and not _writer_alive(read_credentials_file(path)):
+            path.unlink()
+            return True
+    except (OSError, ZenohSetupError):
+        pass
+    return False
 
 
 def loopback_settings(

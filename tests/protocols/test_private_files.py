@@ -20,6 +20,7 @@ from protocols.zenoh_config import (
     create_session_credentials,
     find_session_credentials,
     remove_session_credentials,
+    remove_stale_session_credentials,
     session_credentials_path,
 )
 
@@ -85,3 +86,22 @@ def test_session_credential_life_cycle(tmp_path: Path) -> None:
     remove_session_credentials(path, auth)
     assert not path.exists()
     remove_session_credentials(path, auth)  # twice is harmless
+
+
+def test_a_killed_emulators_credential_is_ignored_and_swept(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    env = {"XDG_RUNTIME_DIR": str(tmp_path)}
+    tmp_path.chmod(0o700)
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    pid = int(dead.stdout)  # that process has exited
+    path = session_credentials_path(7452, env)
+    write_private_file(path, f"emulator-{pid}:secret\n".encode())
+    assert find_session_credentials(7452, env) is None
+    assert remove_stale_session_credentials(7452, env) and not path.exists()
+    _, auth = create_session_credentials(7452, env)  # this process: alive
+    assert find_session_credentials(7452, env) == auth
+    assert not remove_stale_session_credentials(7452, env)
+    assert find_session_credentials(7452, env) == auth
