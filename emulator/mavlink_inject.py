@@ -250,6 +250,29 @@ def _given(value: float) -> bool:
     return not (math.isnan(value) or value == 0)
 
 
+def _wheels(msg: Any) -> tuple[int, ...]:
+    """param3: a wheel 1-4, or 0 for all four."""
+    instance = _whole(msg.param3)
+    if instance == 0:
+        return tuple(WHEELS)
+    if instance in WHEELS:
+        return (int(instance),)
+    raise _Denied(f"instance {msg.param3:g} is not a wheel (1-4, 0 for all)")
+
+
+def _short_parameters(msg: Any) -> tuple[ShortModel, float]:
+    """param5 (model) and param4 (ratio), with the defaults for unset ones."""
+    ratio = float(msg.param4) if _given(msg.param4) else DEFAULT_RATIO
+    if not (math.isfinite(ratio) and 0.0 < ratio < 1.0):
+        raise _Denied(f"param4 must be the shorted fraction, 0 < delta < 1, got {ratio:g}")
+    code = _whole(msg.param5)
+    model = DEFAULT_MODEL if not _given(msg.param5) else (
+        MODEL_CODES.get(code) if code is not None else None)
+    if model is None:
+        raise _Denied(f"param5 must be the model, 1 (A) or 2 (B), got {msg.param5:g}")
+    return model, ratio
+
+
 def decode_command(msg: Any) -> tuple[ControlRequest, ...]:
     """COMMAND_LONG 420 -> the control requests it means (see the module docstring).
 
@@ -258,36 +281,27 @@ def decode_command(msg: Any) -> tuple[ControlRequest, ...]:
     """
     if msg.param1 != mavlink2.FAILURE_UNIT_SYSTEM_MOTOR:
         raise _Unsupported(f"failure unit {msg.param1:g} unsupported; only 101 (motor)")
-    instance = _whole(msg.param3)
-    if instance not in (0, *WHEELS):
-        raise _Denied(f"instance {msg.param3:g} is not a wheel (1-4, 0 for all)")
-    wheels = tuple(WHEELS) if instance == 0 else (int(instance),)  # type: ignore[arg-type]
+    wheels = _wheels(msg)
     failure_type = _whole(msg.param2)
     if failure_type == mavlink2.FAILURE_TYPE_OK:
-        return (ClearRequest(None if instance == 0 else wheels[0]),)
+        return (ClearRequest(None if len(wheels) > 1 else wheels[0]),)
     if failure_type not in (mavlink2.FAILURE_TYPE_WRONG, mavlink2.FAILURE_TYPE_INTERMITTENT):
-        name = mavlink2.enums["FAILURE_TYPE"].get(failure_type)  # type: ignore[arg-type]
-        label = name.name.removeprefix("FAILURE_TYPE_") if name is not None else "?"
+        entry = mavlink2.enums["FAILURE_TYPE"].get(failure_type if failure_type is not None
+                                                   else -1)
+        label = entry.name.removeprefix("FAILURE_TYPE_") if entry is not None else "?"
         raise _Unsupported(f"failure type {msg.param2:g} ({label}) unsupported; "
                            "0 clears, 4 WRONG and 7 INTERMITTENT short")
-    ratio = float(msg.param4) if _given(msg.param4) else DEFAULT_RATIO
-    if not (math.isfinite(ratio) and 0.0 < ratio < 1.0):
-        raise _Denied(f"param4 must be the shorted fraction, 0 < delta < 1, got {ratio:g}")
-    code = _whole(msg.param5)
-    model = (MODEL_CODES.get(code) if _given(msg.param5)  # type: ignore[arg-type]
-             else DEFAULT_MODEL)
-    if model is None:
-        raise _Denied(f"param5 must be the model, 1 (A) or 2 (B), got {msg.param5:g}")
-    extra: dict[str, float] = {}
-    if failure_type == mavlink2.FAILURE_TYPE_WRONG:
-        extra["ramp_s"] = float(msg.param6) if _given(msg.param6) else 0.0
-    else:
-        extra["period_s"] = float(msg.param6) if _given(msg.param6) else DEFAULT_PERIOD_S
-        extra["duty"] = float(msg.param7) if _given(msg.param7) else DEFAULT_DUTY
-        if not extra["period_s"] > 0:
-            raise _Denied(f"param6 must be the period in s, > 0, got {msg.param6:g}")
+    model, ratio = _short_parameters(msg)
     try:
-        return tuple(InjectRequest(w, model, ratio, **extra) for w in wheels)  # type: ignore[arg-type]
+        if failure_type == mavlink2.FAILURE_TYPE_WRONG:
+            ramp_s = float(msg.param6) if _given(msg.param6) else 0.0
+            return tuple(InjectRequest(w, model, ratio, ramp_s=ramp_s) for w in wheels)
+        period_s = float(msg.param6) if _given(msg.param6) else DEFAULT_PERIOD_S
+        duty = float(msg.param7) if _given(msg.param7) else DEFAULT_DUTY
+        if not period_s > 0:
+            raise _Denied(f"param6 must be the period in s, > 0, got {msg.param6:g}")
+        return tuple(InjectRequest(w, model, ratio, period_s=period_s, duty=duty)
+                     for w in wheels)
     except ControlError as exc:
         raise _Denied(str(exc)) from None
 

@@ -249,3 +249,16 @@ def test_zenoh_insecure_says_so_and_makes_no_credential(capsys: pytest.CaptureFi
     control.close()
     assert credential is not None and credential[0] == session_credentials_path(port)
     assert credential[0].parent == runtime
+
+
+def test_intermittent_short_reaches_the_simulation() -> None:
+    from emulator.faults import ShortCircuitFault
+
+    core = _core()
+    assert core.handle(InjectRequest(1, ShortCircuitModel.B, 0.3, period_s=2.0, duty=0.25)).ok
+    (fault,) = core.sim.faults
+    assert isinstance(fault, ShortCircuitFault)
+    assert (fault.schedule.period_s, fault.schedule.duty) == (2.0, 0.25)
+    t0 = fault.schedule.onset_s
+    assert fault.ratio_at(t0 + 0.1) == pytest.approx(0.3)
+    assert fault.ratio_at(t0 + 1.0) == 0.0  # off for the rest of each period
