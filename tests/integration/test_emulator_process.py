@@ -109,6 +109,20 @@ def test_mavlink_inject_failure_when_enabled(ports: Ports, procs: Processes) -> 
     assert rc == 0, err
 
 
+def _udp_port_bound(port: int) -> bool:
+    """Whether some UDP socket on this machine is bound to ``port`` (Linux /proc)."""
+    needle = f":{port:04X}"
+    for table in ("/proc/net/udp6", "/proc/net/udp"):
+        try:
+            with open(table) as f:
+                next(f)
+                if any(line.split()[1].endswith(needle) for line in f):
+                    return True
+        except OSError:
+            continue
+    return False
+
+
 def test_monitor_counts_bad_frames_and_never_dies(tmp_path: Path, ports: Ports,
                                                   procs: Processes) -> None:
     import socket
@@ -120,9 +134,11 @@ def test_monitor_counts_bad_frames_and_never_dies(tmp_path: Path, ports: Ports,
     alerts = tmp_path / "alerts.jsonl"
     mon = procs.start("monitor", *ports.bus_args(), "--zenoh-port", "0", "--mavlink", "none",
                       "--alerts", str(alerts))
+    # Once the monitor's bus socket exists, the kernel queues every frame for it (4 MiB), so
+    # nothing sent from then on is lost however slowly the monitor starts.
+    assert wait_for(lambda: _udp_port_bound(ports.bus), 30.0), "monitor never opened its bus"
     bus = open_bus(BusConfig(bus_kwargs=(("port", ports.bus), ("hop_limit", 0))))
     try:
-        time.sleep(2.0)  # the monitor's socket is up (nothing to poll for: it only listens)
         good = encode_motor_telemetry(1, 0.4, 10.0, 5.0, 0)
         bad_crc = good[:7] + bytes([good[7] ^ 0xFF])
         raw = socket.socket(socket.AF_INET6, socket.SOCK_DGRAM)
