@@ -310,7 +310,21 @@ def run(args: argparse.Namespace) -> int:
               f"t={core.t_s:.2f} s: {frames} telemetry frames, {outputs.sent} frames sent"
               + (f", {outputs.send_errors} send errors" if outputs.send_errors else "")
               + (f", log {args.log}" if args.log else ""), file=sys.stderr)
+        if mav_inject is not None:
+            print(mavlink_summary(mav_inject.core.counters), file=sys.stderr)
     return 0
+
+
+def mavlink_summary(counters: Any) -> str:
+    """One line on the MAVLink injection endpoint's traffic (``InjectCounters``)."""
+    dropped = ", ".join(f"{n} {v.value}" for v, n in sorted(counters.dropped.items(),
+                                                           key=lambda kv: kv[0].name))
+    return (f"MAVLink injection: {counters.datagrams} datagrams, {counters.commands} commands"
+            f", {counters.garbage_datagrams} with garbage"
+            + (f", dropped {dropped}" if dropped else "")
+            + (f", {counters.handler_errors} handler errors" if counters.handler_errors else "")
+            + (f" ({counters.warnings_suppressed} warnings not shown)"
+               if counters.warnings_suppressed else ""))
 
 
 def _open_control(args: argparse.Namespace) -> tuple[Any, Any]:

@@ -262,3 +262,14 @@ def test_intermittent_short_reaches_the_simulation() -> None:
     t0 = fault.schedule.onset_s
     assert fault.ratio_at(t0 + 0.1) == pytest.approx(0.3)
     assert fault.ratio_at(t0 + 1.0) == 0.0  # off for the rest of each period
+
+
+def test_mavlink_summary_counts_instead_of_printing_each_drop() -> None:
+    from emulator.mavlink_inject import InjectCounters, SignatureVerdict
+
+    counters = InjectCounters(datagrams=10_003, commands=3, garbage_datagrams=10_000,
+                              warnings_suppressed=9_999)
+    counters.drop(SignatureVerdict.UNSIGNED)
+    assert cli_emulate.mavlink_summary(counters) == (
+        "MAVLink injection: 10003 datagrams, 3 commands, 10000 with garbage, dropped 1 "
+        "unsigned (9999 warnings not shown)")
