@@ -150,7 +150,10 @@ def _faults(args: argparse.Namespace) -> list[Fault]:
 
 def _check(args: argparse.Namespace) -> None:
     check_rover_id(args.rover)
-    check_rate(args.rate)
+    try:
+        check_rate(args.rate)
+    except ParameterError as exc:
+        raise ParameterError(f"--{exc}") from None
     if not (math.isfinite(args.speed) and args.speed >= 0):
         raise ParameterError(f"--speed must be >= 0, got {args.speed}")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
@@ -323,7 +326,21 @@ def run(args: argparse.Namespace) -> int:
               f"t={core.t_s:.2f} s: {frames} telemetry frames, {outputs.sent} frames sent"
               + (f", {outputs.send_errors} send errors" if outputs.send_errors else "")
               + (f", log {args.log}" if args.log else ""), file=sys.stderr)
+        if mav_inject is not None:
+            print(mavlink_summary(mav_inject.core.counters), file=sys.stderr)
     return 0
+
+
+def mavlink_summary(counters: Any) -> str:
+    """One line on the MAVLink injection endpoint's traffic (``InjectCounters``)."""
+    dropped = ", ".join(f"{n} {v.value}" for v, n in sorted(counters.dropped.items(),
+                                                           key=lambda kv: kv[0].name))
+    return (f"MAVLink injection: {counters.datagrams} datagrams, {counters.commands} commands"
+            f", {counters.garbage_datagrams} with garbage"
+            + (f", dropped {dropped}" if dropped else "")
+            + (f", {counters.handler_errors} handler errors" if counters.handler_errors else "")
+            + (f" ({counters.warnings_suppressed} warnings not shown)"
+               if counters.warnings_suppressed else ""))
 
 
 def _open_control(args: argparse.Namespace) -> tuple[Any, Any]:
@@ -334,6 +351,7 @@ def _open_control(args: argparse.Namespace) -> tuple[Any, Any]:
         create_session_credentials,
         loopback_config,
         remove_session_credentials,
+        remove_stale_session_credentials,
     )
 
     port = check_port(args.zenoh_port)
@@ -349,6 +367,8 @@ def _open_control(args: argparse.Namespace) -> tuple[Any, Any]:
         if credential is not None:
             remove_session_credentials(*credential)
         raise
+    if credential is None:  # we hold the port: a credential file for it is a dead one's
+        remove_stale_session_credentials(port)
     if args.zenoh_insecure:
         print(f"warning: --zenoh-insecure: any local account can inject faults on "
               f"tcp/127.0.0.1:{port}", file=sys.stderr)

@@ -162,6 +162,8 @@ def _emulate_args(*argv: str) -> argparse.Namespace:
     (["--fault", "wheel=2.9,model=B,ratio=0.3"],
      "--fault wheel=2.9,model=B,ratio=0.3: wheel must be an integer 1-4"),
     (["--fault", "wheel=2,model=B,ratio=0.3,at=1e308"], "at must be a number in [0, 1e+06]"),
+    (["--fault", "wheel=2,kind=wear"], "kind must be one of short_circuit, friction"),
+    (["--rate", "5000"], "--rate must be 10-1000 Hz, got 5000.0"),
 ])
 def test_option_combinations_and_values_are_refused(argv: list[str], message: str) -> None:
     args = _emulate_args(*argv)
@@ -247,3 +249,27 @@ def test_zenoh_insecure_says_so_and_makes_no_credential(capsys: pytest.CaptureFi
     control.close()
     assert credential is not None and credential[0] == session_credentials_path(port)
     assert credential[0].parent == runtime
+
+
+def test_intermittent_short_reaches_the_simulation() -> None:
+    from emulator.faults import ShortCircuitFault
+
+    core = _core()
+    assert core.handle(InjectRequest(1, ShortCircuitModel.B, 0.3, period_s=2.0, duty=0.25)).ok
+    (fault,) = core.sim.faults
+    assert isinstance(fault, ShortCircuitFault)
+    assert (fault.schedule.period_s, fault.schedule.duty) == (2.0, 0.25)
+    t0 = fault.schedule.onset_s
+    assert fault.ratio_at(t0 + 0.1) == pytest.approx(0.3)
+    assert fault.ratio_at(t0 + 1.0) == 0.0  # off for the rest of each period
+
+
+def test_mavlink_summary_counts_instead_of_printing_each_drop() -> None:
+    from emulator.mavlink_inject import InjectCounters, SignatureVerdict
+
+    counters = InjectCounters(datagrams=10_003, commands=3, garbage_datagrams=10_000,
+                              warnings_suppressed=9_999)
+    counters.drop(SignatureVerdict.UNSIGNED)
+    assert cli_emulate.mavlink_summary(counters) == (
+        "MAVLink injection: 10003 datagrams, 3 commands, 10000 with garbage, dropped 1 "
+        "unsigned (9999 warnings not shown)")
