@@ -92,6 +92,15 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
                         help="MAVLink 2 signing key file for --mavlink-inject")
     parser.add_argument("--mavlink-insecure", action="store_true",
                         help="accept unsigned MAV_CMD_INJECT_FAILURE (unsafe)")
+    parser.add_argument("--dronecan", nargs="?", const="", default=None, metavar="GROUP",
+                        help="also publish each wheel as DroneCAN esc.Status on a bus of its "
+                             "own: udp_multicast GROUP (default ff11::726f:7665:7268:6463, "
+                             "hop limit 0); needs rover-hil[dronecan]")
+    parser.add_argument("--dronecan-bus-kwargs", nargs="+", default=[], metavar="K=V",
+                        help="extra python-can arguments of the DroneCAN bus, e.g. port=43200")
+    parser.add_argument("--rover-file", type=Path, default=None, metavar="FILE",
+                        help="TOML file with a [rover] table: gear_ratio, esc_index, "
+                             "esc_quantities, bus_voltage_v, node_id (DroneCAN)")
     parser.add_argument("--quiet", action="store_true", help="no status line")
 
 
@@ -197,7 +206,10 @@ def run(args: argparse.Namespace) -> int:
     outputs = _Outputs(args)
     control = None
     mav_inject = None
+    dronecan = None
     try:
+        if args.dronecan is not None:
+            dronecan = _open_dronecan(args)
         if not args.no_control:
             from emulator.control_server import ControlServer
             from protocols.zenoh_config import loopback_config
@@ -207,9 +219,11 @@ def run(args: argparse.Namespace) -> int:
             control = ControlServer(args.rover, config)
         if args.mavlink_inject:
             mav_inject = _open_mavlink_inject(args)
-        _loop(args, core, outputs, control, mav_inject, stop)
+        _loop(args, core, outputs, control, mav_inject, stop, dronecan)
     finally:
         core.stopping = True
+        if dronecan is not None:
+            dronecan.close()
         if control is not None:
             control.close()
         if mav_inject is not None:
@@ -233,8 +247,24 @@ def _open_mavlink_inject(args: argparse.Namespace) -> Any:
                                allow_unsigned=args.mavlink_insecure)
 
 
+def _open_dronecan(args: argparse.Namespace) -> Any:
+    from emulator.dronecan_out import DronecanPublisher
+    from protocols.bus import BusConfig, parse_bus_kwargs
+    from protocols.dronecan import DRONECAN_CHANNEL, RoverDronecan, parse_rover_file
+
+    rover = RoverDronecan()
+    if args.rover_file is not None:
+        try:
+            rover = parse_rover_file(args.rover_file.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise EmulatorError(f"cannot read {args.rover_file}: {exc.strerror}") from None
+    config = BusConfig(channel=args.dronecan or DRONECAN_CHANNEL,
+                       bus_kwargs=tuple(parse_bus_kwargs(args.dronecan_bus_kwargs).items()))
+    return DronecanPublisher(rover, config)
+
+
 def _loop(args: argparse.Namespace, core: EmulatorCore, outputs: _Outputs, control: Any,
-          mav_inject: Any, stop: _Stop) -> None:
+          mav_inject: Any, stop: _Stop, dronecan: Any = None) -> None:
     speed = float(args.speed)
     duration = args.duration if args.duration is not None else math.inf
     t0_wall = time.time()
@@ -253,6 +283,8 @@ def _loop(args: argparse.Namespace, core: EmulatorCore, outputs: _Outputs, contr
             target = min(core.t_s + chunk_s, duration)
         frames = core.advance_to(target)
         outputs.send(frames, t0_wall, speed)
+        if dronecan is not None:
+            dronecan.publish(core, frames, time.time())
         if control is not None:
             control.poll(core.handle)
         if mav_inject is not None:

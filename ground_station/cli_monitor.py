@@ -74,6 +74,13 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
                         "and alerts to Foxglove on ws://127.0.0.1:PORT (default 8765)")
     parser.add_argument("--mcap", type=Path, default=None, metavar="FILE",
                         help="record the same Foxglove channels to an MCAP file")
+    parser.add_argument("--source", choices=("rover", "dronecan"), default="rover",
+                        help="rover: the rover's own MotorTelemetry frames (default); dronecan: "
+                             "DroneCAN esc.Status (default bus ff11::726f:7665:7268:6463; needs "
+                             "rover-hil[dronecan])")
+    parser.add_argument("--rover-file", type=Path, default=None, metavar="FILE",
+                        help="TOML file with a [rover] table: gear_ratio, esc_index, "
+                             "esc_quantities (DroneCAN)")
     parser.add_argument("--quiet", action="store_true", help="no live view or status line")
 
 
@@ -208,6 +215,7 @@ def run(args: argparse.Namespace) -> int:
 
         foxglove = FoxgloveSink(args.rover, mcap_path=args.mcap, port=args.foxglove)
         pipeline.observers.append(foxglove)
+    dronecan = _dronecan_source(args, pipeline) if args.source == "dronecan" else None
     stop = _Stop()
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     bus = None
@@ -237,10 +245,16 @@ def run(args: argparse.Namespace) -> int:
                 last_stamp = msg.timestamp
                 if writer is not None:
                     writer.on_message_received(msg)
-                records = pipeline.on_frame(
-                    msg.timestamp, msg.arbitration_id, msg.data,
-                    is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-                    is_error_frame=msg.is_error_frame, is_fd=msg.is_fd)
+                if dronecan is not None:
+                    records = dronecan.on_frame(
+                        msg.timestamp, msg.arbitration_id, msg.data,
+                        is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                        is_error_frame=msg.is_error_frame)
+                else:
+                    records = pipeline.on_frame(
+                        msg.timestamp, msg.arbitration_id, msg.data,
+                        is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                        is_error_frame=msg.is_error_frame, is_fd=msg.is_fd)
             elif time.time() - last_rx > SILENCE_TICK_S:
                 records = pipeline.tick(time.time())
             for record in records:
@@ -266,7 +280,27 @@ def run(args: argparse.Namespace) -> int:
             signal.signal(s, handler)
     if not args.quiet:
         print(_summary(pipeline, stats), file=sys.stderr)
+        if dronecan is not None:
+            for name, counts in dronecan.summary_rows():
+                print(f"  {name}: " + " ".join(f"{k}={v}" for k, v in counts.items()),
+                      file=sys.stderr)
     return 0
+
+
+def _dronecan_source(args: argparse.Namespace, pipeline: MonitorPipeline) -> Any:
+    """The DroneCAN adapter; its bus defaults to the DroneCAN group, not the rover's."""
+    from ground_station.dronecan_in import DronecanSource
+    from protocols.dronecan import DRONECAN_CHANNEL, RoverDronecan, parse_rover_file
+
+    if args.channel is None and args.interface == "udp_multicast":
+        args.channel = DRONECAN_CHANNEL
+    rover = RoverDronecan()
+    if args.rover_file is not None:
+        try:
+            rover = parse_rover_file(args.rover_file.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise GroundStationError(f"cannot read {args.rover_file}: {exc.strerror}") from None
+    return DronecanSource(pipeline, rover)
 
 
 def _summary(pipeline: MonitorPipeline, stats: Any) -> str:

@@ -116,6 +116,30 @@ class MonitorPipeline:
             self._notify(t, sample if result.accepted else None, out)
         return out
 
+    def on_sample(self, t_s: float, sample: Sample) -> list[AlertRecord]:
+        """Use one sample another adapter decoded (e.g. DroneCAN esc.Status) at ``t_s``.
+
+        No frame check (that adapter did its own); the frame count is the adapter's to keep.
+        """
+        t = canonical_time_s(t_s)
+        out: list[AlertRecord] = []
+        if isinstance(sample, MotorSample):
+            out += self.fdi.on_sample(t, int(sample.wheel), sample.current_a,
+                                      sample.speed_rad_s, sample.voltage_v)
+        elif isinstance(sample, EmulatorStatus):
+            self.status = sample
+        elif isinstance(sample, RoverPose):
+            self.pose = sample
+        if self.last_frame_t_s is None or t > self.last_frame_t_s:
+            self.last_frame_t_s = t
+        if t >= self._next_tick_s:
+            out += self.fdi.on_tick(t)
+            self._next_tick_s = t + TICK_PERIOD_S
+        self.counts.alerts += len(out)
+        if self.observers:
+            self._notify(t, sample, out)
+        return out
+
     def tick(self, t_s: float) -> list[AlertRecord]:
         """Advance the loss watch to ``t_s`` without a frame (live silence only)."""
         t = canonical_time_s(t_s)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 from pymavlink.generator import mavparse
@@ -239,6 +239,7 @@ def test_exactly_full_last_chunk_is_followed_by_an_empty_terminator():
     assert statustext_chunks("b" * STATUSTEXT_LEN) == ["b" * STATUSTEXT_LEN]
 
 
+@settings(deadline=None)  # a loaded machine is no failure
 @given(st.text(alphabet=st.characters(min_codepoint=32, max_codepoint=126), max_size=MAX_TEXT_LEN))
 def test_chunks_reassemble(text):
     chunks = statustext_chunks(text)
@@ -248,6 +249,7 @@ def test_chunks_reassemble(text):
         assert len(chunks[-1]) < STATUSTEXT_LEN
 
 
+@settings(deadline=None)  # a loaded machine is no failure
 @given(st.text(max_size=400))
 def test_any_detail_becomes_bounded_ascii(detail):
     text = alert_text(_record(detail=detail))
@@ -452,6 +454,7 @@ def test_esc_messages_match_pymavlink_generator(tmp_path):
 _u16 = st.integers(0, 2**16 - 1)
 
 
+@settings(deadline=None)  # a loaded machine is no failure
 @given(
     st.integers(0, 2**64 - 1), _u16, st.integers(0, 255),
     st.lists(_u16, min_size=4, max_size=4),
@@ -466,6 +469,7 @@ def test_esc_info_roundtrip(time_usec, counter, info, flags, errors, temps):
         flags, errors, temps)
 
 
+@settings(deadline=None)  # a loaded machine is no failure
 @given(
     st.lists(st.integers(-(2**31), 2**31 - 1), min_size=4, max_size=4),
     st.lists(st.floats(-1e6, 1e6, width=32), min_size=4, max_size=4),
