@@ -6,8 +6,11 @@ the machine."""
 from __future__ import annotations
 
 import json
+import os
+import re
 import signal
 import socket
+import subprocess
 import time
 from pathlib import Path
 
@@ -16,7 +19,7 @@ import pytest
 
 from protocols.bus import BusConfig, open_bus
 from protocols.dronecan import DRONECAN_CHANNEL, TransferAssembler, encode
-from tests.integration.conftest import Ports, Processes, free_udp_port, wait_for
+from tests.integration.conftest import Ports, Processes, free_udp_port, rover_hil, wait_for
 
 dronecan = pytest.importorskip("dronecan")
 pytestmark = pytest.mark.integration
@@ -42,9 +45,14 @@ def test_emulator_and_monitor_speak_dronecan_on_loopback(tmp_path: Path, ports: 
     try:
         emu = procs.start("emulate", *ports.bus_args(), "--no-control", "--quiet",
                           "--dronecan", "--dronecan-bus-kwargs", f"port={port}")
-        mon = procs.start("monitor", "--source", "dronecan", "--bus-kwargs", f"port={port}",
-                          "hop_limit=0", "--zenoh-port", "0", "--mavlink", "none",
-                          "--alerts", str(alerts))
+        # stderr to a file: the monitor's periodic status line says which wheels it hears
+        log = (tmp_path / "monitor.err").open("w")
+        mon = subprocess.Popen(rover_hil("monitor", "--source", "dronecan", "--bus-kwargs",
+                                         f"port={port}", "hop_limit=0", "--zenoh-port", "0",
+                                         "--mavlink", "none", "--alerts", str(alerts)),
+                               stdout=subprocess.DEVNULL, stderr=log, text=True,
+                               env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        procs.procs.append(mon)
         asm = TransferAssembler(dronecan)
         escs: set[int] = set()
         health = None
@@ -80,8 +88,12 @@ def test_emulator_and_monitor_speak_dronecan_on_loopback(tmp_path: Path, ports: 
     finally:
         bus.shutdown()
 
-    # The emulator dies: the monitor, fed only by esc.Status, says every wheel went silent
-    # (a wheel it never heard cannot go silent).
+    def hears_every_wheel() -> bool:
+        lines = (tmp_path / "monitor.err").read_text().splitlines()
+        return any(all(re.search(rf"W{w} -?\d", line) for w in (1, 2, 3, 4)) for line in lines)
+
+    assert wait_for(hears_every_wheel, 40.0), (tmp_path / "monitor.err").read_text()
+    # The emulator dies: the monitor, fed only by esc.Status, says every wheel went silent.
     def lost_wheels() -> set[int]:
         if not alerts.exists():
             return set()
@@ -91,7 +103,9 @@ def test_emulator_and_monitor_speak_dronecan_on_loopback(tmp_path: Path, ports: 
     emu.send_signal(signal.SIGKILL)
     emu.wait(10)
     assert wait_for(lambda: lost_wheels() == {1, 2, 3, 4}, 40.0), lost_wheels()
-    code, _out, err = procs.stop(mon)
+    code, _out, _err = procs.stop(mon)
+    log.close()
+    err = (tmp_path / "monitor.err").read_text()
     assert code == 0, err
     assert "Traceback" not in err
     dc = next(line for line in err.splitlines() if line.strip().startswith("dronecan:"))
