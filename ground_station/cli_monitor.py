@@ -216,6 +216,8 @@ def run(args: argparse.Namespace) -> int:
         foxglove = FoxgloveSink(args.rover, mcap_path=args.mcap, port=args.foxglove)
         pipeline.observers.append(foxglove)
     dronecan = _dronecan_source(args, pipeline) if args.source == "dronecan" else None
+    if dronecan is not None and foxglove is not None:
+        foxglove.adapter.temperature_c = dronecan.temperature_c  # esc.Status carries it
     stop = _Stop()
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     bus = None
