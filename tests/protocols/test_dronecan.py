@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from protocols.dronecan import (
     EscQuantities,
@@ -137,3 +139,21 @@ node_id = 11
 def test_bad_rover_files(text: str, words: str) -> None:
     with pytest.raises(RoverFileError, match=words):
         parse_rover_file(text)
+
+
+_frame = st.tuples(st.integers(0, 2**29 - 1), st.binary(max_size=9), st.booleans())
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(_frame, max_size=30))
+def test_any_frames_are_counted_never_raised_and_a_good_transfer_still_decodes(
+        garbage: list[tuple[int, bytes, bool]]) -> None:
+    asm = TransferAssembler(dronecan)
+    for k, (cid, data, ext) in enumerate(garbage):
+        asm.feed(k * 1e-3, cid, data, is_extended_id=ext)
+    c = asm.counts
+    assert c.frames == len(garbage)
+    assert c.transfers + c.bad + c.not_dronecan <= c.frames
+    # a whole transfer under a CAN ID and transfer id nobody used above still comes through
+    last = [asm.feed(1.0, cid, data) for cid, data in _frames(_status(), tid=30, node=127)][-1]
+    assert last is not None and last.payload.esc_index == 2
