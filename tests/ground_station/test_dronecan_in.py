@@ -19,6 +19,7 @@ from protocols.dronecan import RoverDronecan
 from protocols.telemetry import MOTOR_TELEMETRY_IDS, decode_motor_telemetry_fast
 
 dronecan = pytest.importorskip("dronecan")
+pytestmark = pytest.mark.slow  # 8 s of four ESCs through dronecan's decoder
 T0 = 1.8e9
 BUS_V = 12.0
 ESC_OF_WHEEL = {1: 3, 2: 2, 3: 1, 4: 0}  # wired in reverse

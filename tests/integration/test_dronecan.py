@@ -22,7 +22,7 @@ from protocols.dronecan import DRONECAN_CHANNEL, TransferAssembler, encode
 from tests.integration.conftest import Ports, Processes, free_udp_port, rover_hil, wait_for
 
 dronecan = pytest.importorskip("dronecan")
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 TEST_NODE_ID = 100
 
 

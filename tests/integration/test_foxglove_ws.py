@@ -22,7 +22,7 @@ from tests.integration.conftest import Ports, Processes, free_tcp_port
 pytest.importorskip("foxglove")
 ws_client = pytest.importorskip("websockets.sync.client")
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 #: the Foxglove WebSocket protocol; foxglove-sdk 0.30 speaks it under its newer name
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 ALERTS = "/rover/rover1/alerts"

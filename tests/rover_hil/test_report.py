@@ -19,6 +19,7 @@ from protocols.telemetry import ROVER_POSE_ID
 from rover_hil.cli import main
 from rover_hil.report import FIGURES, collect
 
+pytestmark = pytest.mark.slow  # four figures drawn once, a few seconds
 T0 = 1.8e9
 ONSET_S = 6.0
 
