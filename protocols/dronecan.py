@@ -13,7 +13,8 @@ Only the ``dronecan`` package's DSDL serialisation and its transfer code
 - :class:`RoverDronecan` is the ``[rover]`` table of a motor file: gear ratio, which
   ``esc_index`` drives which wheel, and which quantities esc.Status carries.
 
-Pure: no sockets, no clock. ``dronecan`` is an optional dependency (``rover-hil[dronecan]``).
+Nothing here opens a socket or reads a clock (importing ``dronecan`` loads its driver modules,
+which stay unused). ``dronecan`` is an optional dependency (``rover-hil[dronecan]``).
 """
 
 from __future__ import annotations
