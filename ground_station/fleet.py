@@ -76,7 +76,7 @@ def add_fleet_monitor_arguments(parser: argparse.ArgumentParser) -> None:
     monitor's own: the default listen endpoint and the accepted credentials)."""
     from protocols.fleet_net import add_fleet_arguments
 
-    parser.add_argument("--from", dest="source", choices=("bus", "zenoh"), default="bus",
+    parser.add_argument("--from", dest="origin", choices=("bus", "zenoh"), default="bus",
                         help="telemetry source: a CAN bus (one rover, default) or the fleet's "
                              "downlink on zenoh, rover/*/can (every rover)")
     parser.add_argument("--fleet-member", default=None, metavar="NAME",
