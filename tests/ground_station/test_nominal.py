@@ -1,0 +1,155 @@
+"""Diagnosis against the nominal motor: the parameter estimate, its verdicts, and the FDI on
+the closed-loop rover twin with shorts present at power-on, intermittent shorts, and monitors
+started in the middle of a drive."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from emulator.faults import FaultModel, Schedule, ShortCircuitFault
+from ground_station.estimator import MotorEstimator, ParameterEstimate, assess
+from ground_station.fdi import RoverFdi
+from protocols.alerts import AlertKind, AlertRecord, AlertState
+from protocols.domain import ShortModel
+from protocols.motor import TABLE_I
+
+sim = pytest.importorskip("emulator.sim")
+rover = pytest.importorskip("emulator.rover")
+mission = pytest.importorskip("emulator.mission")
+
+
+def _feed_estimator(est: MotorEstimator, t: np.ndarray, i: np.ndarray, w: np.ndarray,
+                    v: np.ndarray) -> None:
+    for k in range(t.size):
+        est.update(float(t[k]), float(i[k]), float(w[k]), float(v[k]), 0.02)
+
+
+def test_estimate_converges_to_the_motor_when_the_drive_excites_it() -> None:
+    rng = np.random.default_rng(1)
+    t = np.arange(0, 30, 0.01)
+    w = 12 + 4 * np.sin(0.7 * t)  # speed changes
+    i = 0.4 + 0.3 * np.sin(0.23 * t + 1)  # load changes
+    r, k = 3.6, 0.33
+    v = r * i + k * w
+    est = MotorEstimator()
+    _feed_estimator(est, t, i + 0.005 * rng.standard_normal(t.size),
+                    w + 0.05 * rng.standard_normal(t.size), v + 0.01 * rng.standard_normal(t.size))
+    e = est.estimate
+    assert abs(e.resistance_ohm - r) < max(3 * e.resistance_sigma_ohm, 0.02 * r)
+    assert abs(e.emf_constant_v_s_rad - k) < max(3 * e.emf_sigma_v_s_rad, 0.02 * k)
+    assert e.resistance_sigma_ohm < 0.05 * r and e.emf_sigma_v_s_rad < 0.02 * k
+
+
+def test_standstill_noise_teaches_the_estimate_nothing() -> None:
+    rng = np.random.default_rng(2)
+    t = np.arange(0, 120, 0.01)
+    est = MotorEstimator()
+    _feed_estimator(est, t, 0.005 * rng.standard_normal(t.size), 0.05 * rng.standard_normal(t.size),
+                    0.01 * rng.standard_normal(t.size))
+    e = est.estimate
+    assert e.blocks == 0  # no block had excitation
+    assert e.resistance_ohm == TABLE_I.resistance_ohm
+    assert e.emf_constant_v_s_rad == TABLE_I.emf_constant_v_s_rad
+
+
+def _est(r: float, k: float, sr: float = 0.01, sk: float = 0.001,
+         temperature_known: bool = False) -> ParameterEstimate:
+    return ParameterEstimate(0.0, r, k, sr, sk, 0.0, temperature_known, 100)
+
+
+def test_assessment_against_the_band() -> None:
+    # Healthy at any temperature of the ambient range: no verdict.
+    assert assess(_est(4.0, 0.35)).model is None
+    assert assess(_est(5.4, 0.35)).model is None  # a hot winding: R up, never a short
+    # Ke below its tolerance: Model B, delta from Ke alone.
+    b = assess(_est(3.2, 0.35 * 0.8 ** 2))
+    assert b.model is ShortModel.B and b.ratio == pytest.approx(0.2, abs=1e-9)
+    # R below the coldest winding's band, Ke in band: Model A, resting on the ambient bound.
+    a = assess(_est(2.8, 0.35))
+    assert a.model is ShortModel.A and a.ambient_bound and a.ratio == pytest.approx(0.3)
+    # A 20 % Model A short is inside the band without a temperature, outside with one.
+    assert assess(_est(3.2, 0.35)).model is None
+    known = assess(_est(3.2, 0.35, temperature_known=True))
+    assert known.model is ShortModel.A and not known.ambient_bound
+    assert known.ratio == pytest.approx(0.2)
+    # An estimate that fits no motor (R <= 0, or Ke above any healthy one) gives no verdict.
+    assert assess(_est(-0.5, 0.5)).model is None
+    # Uncertain estimates decide nothing.
+    assert assess(_est(2.8, 0.35, sr=0.5)).model is None
+
+
+# -- the closed-loop rover ---------------------------------------------------------------
+
+DURATION_S = 14.0
+CASES: list[list[ShortCircuitFault]] = [
+    [],  # healthy
+    [ShortCircuitFault(3, FaultModel.B, 0.15)],  # present from power-on
+    [ShortCircuitFault(1, FaultModel.A, 0.3)],  # present from power-on
+    [ShortCircuitFault(2, FaultModel.A, 0.3, Schedule(onset_s=4.0, period_s=1.0, duty=0.5))],
+]
+
+
+@pytest.fixture(scope="module")
+def telemetry() -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    batch = sim.BatchRoverSim(
+        missions=[mission.builtin_mission("patrol")] * len(CASES), faults=CASES,
+        environment=[rover.Environment(roughness_nm=0.005) for _ in CASES],
+        rng=[np.random.default_rng(60 + k) for k in range(len(CASES))])
+    tr = batch.run(DURATION_S, record_every=10)
+    rng = np.random.default_rng(7)
+    out = []
+    for r in range(len(CASES)):
+        n = tr.t_s.size
+        out.append((np.asarray(tr.t_s),
+                    np.round(tr.current_a[:, r] + 0.005 * rng.standard_normal((n, 4)), 3),
+                    np.round(tr.speed_rad_s[:, r] + 0.05 * rng.standard_normal((n, 4)), 2),
+                    np.round(tr.voltage_v[:, r] + 0.01 * rng.standard_normal((n, 4)), 3)))
+    return out
+
+
+def _shorts(tel: tuple[np.ndarray, ...], start_s: float = 0.0) -> list[AlertRecord]:
+    t, i, w, v = tel
+    fdi = RoverFdi("r")
+    out: list[AlertRecord] = []
+    for k in range(int(np.searchsorted(t, start_s)), t.size):
+        for j in range(4):
+            out += fdi.on_sample(float(t[k]), j + 1, float(i[k, j]), float(w[k, j]),
+                                 float(v[k, j]))
+        out += fdi.on_tick(float(t[k]))
+    return [r for r in out if r.kind is AlertKind.SHORT_CIRCUIT]
+
+
+@pytest.mark.parametrize("start_s", [0.0, 3.1, 6.3, 9.7])
+def test_a_monitor_started_at_any_moment_raises_no_false_short(telemetry, start_s: float
+                                                               ) -> None:  # type: ignore[no-untyped-def]
+    assert _shorts(telemetry[0], start_s) == []
+
+
+@pytest.mark.parametrize("case, wheel, model, ratio", [(1, 3, "B", 0.15), (2, 1, "A", 0.3)])
+def test_a_short_present_from_power_on_is_confirmed_with_model_and_ratio(
+        telemetry, case: int, wheel: int, model: str, ratio: float) -> None:  # type: ignore[no-untyped-def]
+    records = _shorts(telemetry[case])
+    assert {r.wheel for r in records} == {wheel}
+    confirmed = [r for r in records if r.state is AlertState.CONFIRMED]
+    assert confirmed and confirmed[0].t <= 5.0  # the rover moves from t = 0
+    last = [r for r in records if r.state in (AlertState.CONFIRMED, AlertState.UPDATED)][-1]
+    assert last.model == model and last.ratio is not None and abs(last.ratio - ratio) <= 0.05
+    assert last.pattern == "steady"
+
+
+def test_a_short_already_there_when_the_monitor_starts_is_reported(telemetry) -> None:  # type: ignore[no-untyped-def]
+    records = _shorts(telemetry[1], start_s=6.0)
+    assert any(r.state is AlertState.CONFIRMED and r.wheel == 3 and r.model == "B"
+               for r in records)
+
+
+def test_an_intermittent_short_is_flagged_and_sized_while_shorted(telemetry) -> None:  # type: ignore[no-untyped-def]
+    records = _shorts(telemetry[3])
+    assert {r.wheel for r in records} == {2}
+    assert [r.state for r in records].count(AlertState.SUSPECTED) == 1  # no storm
+    named = [r for r in records if r.state in (AlertState.CONFIRMED, AlertState.UPDATED)]
+    last = named[-1]
+    assert last.pattern == "intermittent" and last.model == "A"
+    assert last.ratio is not None and abs(last.ratio - 0.3) <= 0.05
+    assert last.duty is not None and 0.2 <= last.duty <= 0.8
