@@ -333,6 +333,8 @@ class RecordedLog:
             self._line_number = lambda: lines.number
             self._line_text = lambda: lines.current
             reader = readers[self.suffix](lines.iterate())
+            if self.suffix == ".asc":
+                self._watch_asc_header(reader, lines)
             last: can.Message | None = None
             while True:
                 try:
@@ -348,6 +350,23 @@ class RecordedLog:
                         break
             lines.iterate().close()  # a reader that stopped early: the end is known
             self._check_end(lines, last)
+
+    def _watch_asc_header(self, reader: Any, lines: _Lines) -> None:
+        """python-can's ASC reader ends its header at the first other line and drops that
+        line; say so when it was a frame (a file without ``internal events logged``)."""
+        from can.io.asc import ASC_MESSAGE_REGEX
+
+        original = getattr(reader, "_extract_header", None)
+        if original is None:
+            return
+
+        def extract_header() -> None:
+            original()
+            if ASC_MESSAGE_REGEX.match(lines.current.strip()):
+                self.report.warn(f"line {lines.number}", "python-can takes this frame for the "
+                                 "end of the header and does not read it")
+
+        reader._extract_header = extract_header
 
     def _check_end(self, lines: _Lines, last: can.Message | None) -> None:
         # frames were read after the last line was handed out: they came from it

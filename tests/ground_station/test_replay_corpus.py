@@ -244,6 +244,17 @@ def test_a_missing_trailer_is_a_warning_not_damage(corpus: dict[str, Path], name
     assert "warning at" in out and warning in out
 
 
+def test_a_frame_python_cans_asc_reader_drops_is_a_warning(tmp_path: Path) -> None:
+    path = _damaged(tmp_path, "bare.asc", b"date Mon Jan 1 00:00:00.000 2024\n"
+                    b"base hex  timestamps absolute\n"
+                    b"   0.010000 1  123             Rx   d 1 01\n"
+                    b"   0.020000 1  124             Rx   d 1 02\n")
+    log = _read(path)
+    assert log.report.frames == len(python_can_reads(path)) == 1
+    assert [(w.position, w.frames_before) for w in log.report.warnings.items][0] == ("line 3", 0)
+    assert "end of the header" in log.report.warnings.items[0].error
+
+
 def test_lines_python_can_skips_on_purpose_are_counted(corpus: dict[str, Path]) -> None:
     log = RecordedLog(corpus["peak_v2_1.trc"])
     list(log)
