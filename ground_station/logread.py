@@ -406,10 +406,9 @@ class RecordedLog:
         with self._open_binary() as fh:
             structure = _blf_structure(fh, None if self.compressed else
                                        os.fstat(fh.fileno()).st_size)
-        if structure.error is not None:
+        if structure.header is None and structure.error is not None:
             self.report.damaged(*structure.error)
-            if structure.header is None:
-                return
+            return
         with self._open_binary() as fh:
             self._position = lambda: f"byte {fh.tell()}"
             try:
@@ -423,13 +422,16 @@ class RecordedLog:
             return
         declared, objects, header_size = header
         actual = structure.size
-        if structure.error is not None:
-            pass  # a cut container says it better than the header
-        elif declared <= header_size and actual > header_size:
+        unfinished = declared <= header_size < actual
+        if unfinished:
             self.report.damaged(
                 "header", f"the file header was never finalised (it says {declared} bytes, "
                 f"the file has {actual}): the writer did not close it and lost what it still "
                 "held")
+        if structure.error is not None:  # a cut object says it better than the header
+            self.report.damaged(*structure.error)
+        elif unfinished:
+            pass
         elif declared < actual:
             self.report.damaged("header", f"the file header says {declared} bytes, the file "
                                 f"has {actual}: it was not finalised")

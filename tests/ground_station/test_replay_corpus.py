@@ -19,6 +19,8 @@ from pathlib import Path
 
 import can
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from ground_station.logread import (
     GZIP_SUFFIXES,
@@ -484,3 +486,29 @@ def _iter_suffix_cases() -> Iterator[str]:
 def test_every_readable_suffix_is_accepted_in_any_case(tmp_path: Path, name: str) -> None:
     path = _damaged(tmp_path, name, b"")
     check_log_path(path)
+
+
+# --- any bytes at all -------------------------------------------------------------------------
+
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(junk=st.lists(st.binary(max_size=40), max_size=6), where=st.integers(0, 14),
+       suffix=st.sampled_from([".log", ".asc", ".csv", ".trc"]))
+def test_junk_anywhere_never_raises_and_good_lines_are_kept(tmp_path: Path, junk: list[bytes],
+                                                             where: int, suffix: str) -> None:
+    source = {".log": "candump.log", ".asc": "vector.asc", ".csv": "pythoncan.csv",
+              ".trc": "peak_v2_1.trc"}[suffix]
+    lines = (DATA / source).read_bytes().splitlines(keepends=True)
+    lines[where:where] = [j.replace(b"\n", b"").replace(b"\r", b"") + b"\n" for j in junk]
+    path = tmp_path / f"junk{suffix}"
+    path.write_bytes(b"".join(lines))
+    log = _read(path)
+    report = log.report
+    assert sum(report.kinds.values()) == report.frames
+    assert len(report.damage.items) == min(report.damage.total, MAX_KEPT)
+    try:
+        expected = python_can_reads(path)
+    except Exception:
+        return  # python-can gives up on this file; replay still read it (above) without raising
+    if report.damage.total == 0:
+        assert [key(m) for m in list(RecordedLog(path))] == [key(m) for m in expected]
