@@ -99,17 +99,6 @@ class FrameKind(Enum):
     ERROR = "error"
 
 
-def frame_kind(msg: can.Message) -> FrameKind:
-    """The :class:`FrameKind` of a python-can message."""
-    if msg.is_error_frame:
-        return FrameKind.ERROR
-    if msg.is_remote_frame:
-        return FrameKind.REMOTE
-    if msg.is_fd:
-        return FrameKind.FD
-    return FrameKind.DATA
-
-
 @dataclass(frozen=True)
 class Damage:
     """One place in a log: where (``line 12``, ``byte 4096``, ``header``, ``end of file``),
@@ -346,7 +335,7 @@ class RecordedLog:
                     if text:  # CSV does not skip blank lines: no loss
                         self.report.damaged(f"line {lines.number}",
                                             f"cannot read {text[:40]!r} ({_brief(exc)})")
-                    if not _resume(reader, self.suffix, lines):
+                    if not _resume(reader, self.suffix):
                         break
             lines.iterate().close()  # a reader that stopped early: the end is known
             self._check_end(lines, last)
@@ -586,7 +575,7 @@ class _Prepend:
         """python-can closes its file at the end; the lines are closed with the file."""
 
 
-def _resume(reader: Any, suffix: str, lines: _Lines) -> bool:
+def _resume(reader: Any, suffix: str) -> bool:
     """Make ``reader`` go on after a line it failed on, without re-reading its header."""
     if suffix in (".asc", ".trc"):
         if not hasattr(reader, "_extract_header"):
