@@ -99,17 +99,6 @@ class FrameKind(Enum):
     ERROR = "error"
 
 
-def frame_kind(msg: can.Message) -> FrameKind:
-    """The :class:`FrameKind` of a python-can message."""
-    if msg.is_error_frame:
-        return FrameKind.ERROR
-    if msg.is_remote_frame:
-        return FrameKind.REMOTE
-    if msg.is_fd:
-        return FrameKind.FD
-    return FrameKind.DATA
-
-
 @dataclass(frozen=True)
 class Damage:
     """One place in a log: where (``line 12``, ``byte 4096``, ``header``, ``end of file``),
@@ -333,6 +322,8 @@ class RecordedLog:
             self._line_number = lambda: lines.number
             self._line_text = lambda: lines.current
             reader = readers[self.suffix](lines.iterate())
+            if self.suffix == ".asc":
+                self._watch_asc_header(reader, lines)
             last: can.Message | None = None
             while True:
                 try:
@@ -344,10 +335,27 @@ class RecordedLog:
                     if text:  # CSV does not skip blank lines: no loss
                         self.report.damaged(f"line {lines.number}",
                                             f"cannot read {text[:40]!r} ({_brief(exc)})")
-                    if not _resume(reader, self.suffix, lines):
+                    if not _resume(reader, self.suffix):
                         break
             lines.iterate().close()  # a reader that stopped early: the end is known
             self._check_end(lines, last)
+
+    def _watch_asc_header(self, reader: Any, lines: _Lines) -> None:
+        """python-can's ASC reader ends its header at the first other line and drops that
+        line; say so when it was a frame (a file without ``internal events logged``)."""
+        from can.io.asc import ASC_MESSAGE_REGEX
+
+        original = getattr(reader, "_extract_header", None)
+        if original is None:
+            return
+
+        def extract_header() -> None:
+            original()
+            if ASC_MESSAGE_REGEX.match(lines.current.strip()):
+                self.report.warn(f"line {lines.number}", "python-can takes this frame for the "
+                                 "end of the header and does not read it")
+
+        reader._extract_header = extract_header
 
     def _check_end(self, lines: _Lines, last: can.Message | None) -> None:
         # frames were read after the last line was handed out: they came from it
@@ -387,10 +395,9 @@ class RecordedLog:
         with self._open_binary() as fh:
             structure = _blf_structure(fh, None if self.compressed else
                                        os.fstat(fh.fileno()).st_size)
-        if structure.error is not None:
+        if structure.header is None and structure.error is not None:
             self.report.damaged(*structure.error)
-            if structure.header is None:
-                return
+            return
         with self._open_binary() as fh:
             self._position = lambda: f"byte {fh.tell()}"
             try:
@@ -404,13 +411,16 @@ class RecordedLog:
             return
         declared, objects, header_size = header
         actual = structure.size
-        if structure.error is not None:
-            pass  # a cut container says it better than the header
-        elif declared <= header_size and actual > header_size:
+        unfinished = declared <= header_size < actual
+        if unfinished:
             self.report.damaged(
                 "header", f"the file header was never finalised (it says {declared} bytes, "
                 f"the file has {actual}): the writer did not close it and lost what it still "
                 "held")
+        if structure.error is not None:  # a cut object says it better than the header
+            self.report.damaged(*structure.error)
+        elif unfinished:
+            pass
         elif declared < actual:
             self.report.damaged("header", f"the file header says {declared} bytes, the file "
                                 f"has {actual}: it was not finalised")
@@ -565,7 +575,7 @@ class _Prepend:
         """python-can closes its file at the end; the lines are closed with the file."""
 
 
-def _resume(reader: Any, suffix: str, lines: _Lines) -> bool:
+def _resume(reader: Any, suffix: str) -> bool:
     """Make ``reader`` go on after a line it failed on, without re-reading its header."""
     if suffix in (".asc", ".trc"):
         if not hasattr(reader, "_extract_header"):
