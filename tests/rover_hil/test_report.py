@@ -76,7 +76,10 @@ def test_trace_holds_every_sample_pose_and_alert(log: Path, frames: list[OutFram
     trace, result = collect(log)
     snap = result.pipeline.fdi.snapshot()
     for w in WHEELS:
-        assert len(trace.wheels[w].t_s) == len(trace.wheels[w].d_t_s) == snap.wheel(w).frames
+        # Every telemetry sample is plotted; the detector has seen all but the last of each
+        # wheel (the stream check hands a sample on when the wheel's next frame arrives).
+        assert len(trace.wheels[w].t_s) == sum(f.arbitration_id == 0x200 + w for f in frames)
+        assert len(trace.wheels[w].d_t_s) == snap.wheel(w).frames == len(trace.wheels[w].t_s) - 1
     assert len(trace.pose) == sum(f.arbitration_id == ROVER_POSE_ID for f in frames)
     assert trace.alerts == result.alerts
     confirmed = [r for r in trace.alerts if r.state is AlertState.CONFIRMED]
