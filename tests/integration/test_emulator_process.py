@@ -58,7 +58,7 @@ def _frames_sent(ports: Ports) -> int:
     return min(int(n) for n in json.loads(done.stdout)["status"]["frames_sent"].values())
 
 
-@pytest.mark.parametrize("suffix", [".log", ".asc", ".blf", ".csv", ".mf4"])
+@pytest.mark.parametrize("suffix", [".log", ".asc", ".blf", ".csv", ".trc"])
 def test_log_is_complete_and_readable_after_sigterm(tmp_path: Path, ports: Ports,
                                                     procs: Processes, suffix: str) -> None:
     log = tmp_path / f"emulator{suffix}"
