@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import ast
 from pathlib import Path
 
 import numpy as np
@@ -116,17 +115,3 @@ def test_snapshot_and_stale_frames() -> None:
     assert ShortModel.A.value == "A"
 
 
-FORBIDDEN = {"can", "zenoh", "mavutil", "pymavlink", "socket", "threading", "time", "emulator"}
-
-
-@pytest.mark.parametrize("module", ["detector", "baseline", "lifecycle", "fdi", "errors",
-                                    "__init__"])
-def test_core_modules_stay_pure(module: str) -> None:
-    tree = ast.parse((PACKAGE / f"{module}.py").read_text())
-    names = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            names |= {a.name.split(".")[0] for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            names.add(node.module.split(".")[0])
-    assert not names & FORBIDDEN

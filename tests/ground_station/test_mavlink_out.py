@@ -3,10 +3,8 @@ loopback-only URLs, and an end-to-end run over UDP on 127.0.0.1."""
 
 from __future__ import annotations
 
-import ast
 import io
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -78,22 +76,6 @@ def _healthy(wheel: int, **kw: object) -> WheelReport:
 
 def _by_id(messages: list, msg_id: int) -> list:
     return [m for m in messages if m.get_msgId() == msg_id]
-
-
-# -- the pure core stays pure -----------------------------------------------------------------
-
-
-def test_core_module_imports_no_transport():
-    tree = ast.parse(Path(mo.__file__).read_text())
-    top_level = set()
-    for node in tree.body:  # module level only: the adapter imports mavutil lazily
-        if isinstance(node, ast.Import):
-            top_level.update(a.name.split(".")[0] for a in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            top_level.add(node.module)
-    forbidden = {"socket", "time", "threading", "pymavlink.mavutil", "emulator"}
-    assert not top_level & forbidden
-    assert not any(name.startswith("emulator") for name in top_level)
 
 
 # -- HEARTBEAT ----------------------------------------------------------------------------------

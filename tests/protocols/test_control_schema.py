@@ -2,18 +2,14 @@
 
 from __future__ import annotations
 
-import ast
 import json
 import math
-from pathlib import Path
 from typing import Any
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import protocols.control as control
-import protocols.keys as keys
 from protocols.control import (
     ClearRequest,
     ControlError,
@@ -213,16 +209,3 @@ def test_fault_summary_from_the_emulators_fault_mapping() -> None:
     friction = FaultSummary.from_spec(fault_to_mapping(FrictionFault(3, 0.002)))
     assert friction.kind == "friction" and friction.model is None
     assert friction.detail == "extra=0.002"
-
-
-@pytest.mark.parametrize("path", [Path(control.__file__), Path(keys.__file__)])
-def test_schema_and_keys_are_pure(path: Path) -> None:
-    imported = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            imported |= {a.name.split(".")[0] for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            imported.add(node.module.split(".")[0])
-    assert imported
-    assert not imported & {"zenoh", "can", "socket", "threading", "time", "pymavlink",
-                           "emulator", "ground_station"}

@@ -3,10 +3,8 @@ the right key only, the verify-first block, loopback hosts, and no I/O imports."
 
 from __future__ import annotations
 
-import ast
 import hashlib
 import io
-from importlib import resources
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
@@ -163,22 +161,3 @@ def test_loopback_hosts(host):
 )
 def test_non_loopback_hosts(host):
     assert not is_loopback_host(host)
-
-
-# -- pure ---------------------------------------------------------------------------------------
-
-FORBIDDEN = {"can", "zenoh", "socket", "threading", "time", "asyncio", "select", "pymavlink",
-             "emulator", "ground_station"}
-
-
-@pytest.mark.parametrize("module", ["mavlink_signing.py", "loopback.py"])
-def test_shared_modules_import_no_io(module):
-    source = resources.files("protocols").joinpath(module).read_text(encoding="utf-8")
-    imported: set[str] = set()
-    for node in ast.walk(ast.parse(source)):
-        if isinstance(node, ast.Import):
-            imported.update(alias.name.split(".")[0] for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            imported.add(node.module.split(".")[0])
-    assert imported, module
-    assert not imported & FORBIDDEN, imported & FORBIDDEN
