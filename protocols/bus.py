@@ -22,7 +22,11 @@ group and then filters by that interface, which is not always the one the kernel
 group through. :func:`recv_safe` survives a malformed datagram, on which python-can's
 ``recv()`` raises ``CanOperationError``, and counts it instead.
 
-This is an adapter: it imports ``can`` and touches sockets. The codec and the checker do not.
+This is an adapter: it uses ``can`` and touches sockets. The codec and the checker do not.
+``can`` is imported only when a bus is opened or a frame made, not for the command-line
+options, so ``rover-hil <verb> --help`` does not pay the ~0.5 s of CPU that ``import can``
+costs (it imports every log format's writer, MF4's pandas included); an unknown ``-i`` is
+therefore refused when the bus is opened, with python-can's list of interfaces.
 """
 
 from __future__ import annotations
@@ -39,12 +43,12 @@ import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Final
-
-import can
-from can.util import cast_from_string
+from typing import TYPE_CHECKING, Any, Final
 
 from protocols.errors import ProtocolError
+
+if TYPE_CHECKING:
+    import can
 
 log = logging.getLogger(__name__)
 
@@ -98,6 +102,7 @@ class BusConfig:
     def can_kwargs(self) -> dict[str, Any]:
         """Keyword arguments for ``can.Bus``, after the loopback checks (BusConfigError)."""
         kwargs: dict[str, Any] = dict(self.bus_kwargs)
+        check_interface(self.interface)
         kwargs["interface"] = self.interface
         if self.channel is not None:
             kwargs["channel"] = self.channel
@@ -110,6 +115,16 @@ class BusConfig:
         if not self.allow_network:
             check_loopback(kwargs)
         return kwargs
+
+
+def check_interface(interface: str) -> None:
+    """Raise BusConfigError unless ``interface`` is one python-can knows."""
+    import can
+
+    if interface not in can.VALID_INTERFACES:
+        raise BusConfigError(
+            f"unknown interface {interface!r}; python-can knows "
+            f"{', '.join(sorted(can.VALID_INTERFACES))}")
 
 
 def is_interface_local_group(address: str) -> bool:
@@ -156,6 +171,8 @@ class _BusKwargsAction(argparse.Action):
         values: str | Sequence[Any] | None,
         option_string: str | None = None,
     ) -> None:
+        from can.util import cast_from_string
+
         merged: dict[str, BusKwarg] = dict(getattr(namespace, self.dest, None) or {})
         items = [values] if isinstance(values, str) else list(values or [])
         for item in items:
@@ -189,7 +206,6 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
         "-i",
         "--interface",
         default=DEFAULT_INTERFACE,
-        choices=sorted(can.VALID_INTERFACES),
         metavar="INTERFACE",
         help=f"python-can interface (default {DEFAULT_INTERFACE}; e.g. virtual, socketcan)",
     )
@@ -232,6 +248,8 @@ def open_bus(
     receive buffer is raised to ``receive_buffer_bytes`` (see :func:`receive_buffer_size`).
     Use the bus as a context manager or call ``shutdown()``.
     """
+    import can
+
     if config is None:
         config = BusConfig()
     elif isinstance(config, argparse.Namespace):
@@ -308,6 +326,8 @@ class _GroupFilter:
                 data, ancillary, _flags, sender = self.sock.recvmsg(
                     self.multicast.max_buffer, _ANCILLARY_BYTES)
             except OSError as error:
+                import can
+
                 raise can.CanOperationError(f"failed to receive: {error}") from error
             if self._destination(ancillary) == self.group:
                 return data, sender, self._timestamp(ancillary)
@@ -401,6 +421,8 @@ def recv_safe(
     cannot unpack is counted in ``stats.malformed`` and receiving goes on within the same
     timeout. Errors of the socket or interface itself (an ``OSError`` underneath) still raise.
     """
+    import can
+
     deadline = None if timeout is None else time.monotonic() + max(timeout, 0.0)
     remaining = timeout
     skipped_after_deadline = 0
@@ -430,6 +452,8 @@ def frame_message(
     arbitration_id: int, data: bytes, timestamp_s: float = 0.0, channel: str | None = None
 ) -> can.Message:
     """A classical CAN data frame (11-bit ID) carrying ``data``, validated by python-can."""
+    import can
+
     return can.Message(
         arbitration_id=arbitration_id,
         data=data,

@@ -94,11 +94,12 @@ def test_core_modules_load_no_io(module: str, imports: dict[str, dict[str, list[
 
 
 def test_the_probe_sees_what_it_looks_for(imports: dict[str, dict[str, list[str]]]) -> None:
-    # The same probe on adapters that do I/O finds it: the test above can fail.
+    # The same probe on an adapter that does I/O finds it: the test above can fail. (The bus
+    # adapter imports python-can only when a bus is opened, so that --help stays cheap.)
     done = subprocess.run([sys.executable, "-c", _PROBE, "protocols.bus"], cwd=ROOT,
                           capture_output=True, text=True, timeout=120, check=True)
     probe = json.loads(done.stdout.strip().splitlines()[-1])
-    assert {"can", "socket"} <= set(probe["new"])
+    assert {"socket", "select"} <= set(probe["new"]) and "can" not in probe["new"]
     assert probe["uses_time"] == ["time"]
     # ... and the reference codec does load cantools, lazily, when it is used.
     code = ("import sys, protocols.telemetry as t; assert 'cantools' not in sys.modules; "
