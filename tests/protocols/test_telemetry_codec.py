@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from protocols.checker import FrameChecker, Verdict
 from protocols.crc import crc8_sae_j1850_bitwise
 from protocols.errors import FrameError
 from protocols.telemetry import (
@@ -17,13 +18,16 @@ from protocols.telemetry import (
     FRAME_IDS,
     MOTOR_CYCLE_S_DEFAULT,
     MOTOR_TELEMETRY_IDS,
+    MOTOR_THERMAL_IDS,
     POSE_CYCLE_S,
     ROVER_POSE_ID,
     STATUS_CYCLE_S,
+    THERMAL_CYCLE_S,
     AliveCounters,
     EmulatorStatus,
     MotorSample,
     RoverPose,
+    ThermalSample,
     Wheel,
     cycle_time_s,
     decode_emulator_status,
@@ -31,15 +35,23 @@ from protocols.telemetry import (
     decode_frame,
     decode_motor_telemetry,
     decode_motor_telemetry_fast,
+    decode_motor_thermal,
+    decode_motor_thermal_fast,
     decode_rover_pose,
     decode_rover_pose_fast,
     encode_emulator_status,
+    encode_emulator_status_reference,
     encode_motor_telemetry,
+    encode_motor_telemetry_reference,
+    encode_motor_thermal,
+    encode_motor_thermal_reference,
     encode_rover_pose,
+    encode_rover_pose_reference,
     encode_sample,
     load_database,
     motor_cycle_s,
     motor_telemetry_id,
+    motor_thermal_id,
     next_counter,
     wheel_of,
     wrap_heading_rad,
@@ -413,3 +425,87 @@ def test_samples_are_frozen() -> None:
         sample.current_a = 1.0  # type: ignore[misc]
     with pytest.raises(AttributeError):
         RoverPose(0.0, 0.0, 0.0, 0).x_m = 1.0  # type: ignore[misc]
+
+
+# ------------------------------------------------------------------------ the cantools-free codec
+
+finite_or_not = st.one_of(st.floats(allow_nan=False), st.sampled_from([0.0005, -0.0005, 32.7675]))
+
+
+@given(wheels, finite_or_not, finite_or_not, finite_or_not, counters)
+def test_fast_motor_encoder_equals_the_cantools_reference(
+    wheel: int, current: float, speed: float, volt: float, c: int
+) -> None:
+    assert encode_motor_telemetry(wheel, current, speed, volt, c) == (
+        encode_motor_telemetry_reference(wheel, current, speed, volt, c))
+
+
+@given(st.floats(allow_nan=False), st.floats(allow_nan=False),
+       st.floats(allow_nan=False, allow_infinity=False, min_value=-1e6, max_value=1e6), counters)
+def test_fast_pose_encoder_equals_the_cantools_reference(
+    x: float, y: float, heading: float, c: int
+) -> None:
+    assert encode_rover_pose(x, y, heading, c) == encode_rover_pose_reference(x, y, heading, c)
+
+
+@given(st.integers(0, 1 << 40), st.booleans(), st.booleans(), st.booleans(), st.booleans(),
+       st.floats(allow_nan=False), counters)
+def test_fast_status_encoder_equals_the_cantools_reference(
+    t_ms: int, running: bool, realtime: bool, overrun: bool, stopping: bool, rate: float, c: int
+) -> None:
+    kwargs = dict(running=running, realtime=realtime, overrun=overrun, stopping=stopping,
+                  motor_rate_hz=rate, counter=c)
+    assert encode_emulator_status(t_ms, **kwargs) == (  # type: ignore[arg-type]
+        encode_emulator_status_reference(t_ms, **kwargs))  # type: ignore[arg-type]
+
+
+@given(wheels, finite_or_not, counters)
+def test_thermal_codec_equals_the_cantools_reference(wheel: int, temp: float, c: int) -> None:
+    data = encode_motor_thermal(wheel, temp, c)
+    assert data == encode_motor_thermal_reference(wheel, temp, c)
+    ident = motor_thermal_id(wheel)
+    fast = decode_motor_thermal_fast(ident, data)
+    assert fast == decode_motor_thermal(ident, data) == decode_frame(ident, data)
+    assert fast.wheel == wheel and fast.counter == c
+    assert within(fast.temperature_c, min(max(temp, -3276.8), 3276.7), 0.1)
+    assert encode_sample(fast) == (ident, data)
+
+
+def test_thermal_frame_by_hand_and_its_refusals() -> None:
+    # 45.3 degC -> 453 = 0x01C5, counter 7 (docs/wire_contract.md).
+    data = encode_motor_thermal(2, 45.3, 7)
+    assert data.hex(" ").upper() == "C5 01 00 00 00 00 07 6A"
+    assert MOTOR_THERMAL_IDS == (0x221, 0x222, 0x223, 0x224)
+    assert cycle_time_s(0x221) == THERMAL_CYCLE_S
+    message = load_database().get_message_by_frame_id(0x221)
+    assert message.cycle_time == 100
+    assert message.get_signal_by_name("WindingTemperature").scale == 0.1
+    spare = bytearray(data)
+    spare[3] = 1
+    spare[7] = crc8_sae_j1850_bitwise(bytes((0x22, 0x02)) + bytes(spare[:7]))
+    for decoder in (decode_motor_thermal, decode_motor_thermal_fast):
+        with pytest.raises(FrameError):
+            decoder(0x222, bytes(spare))
+        with pytest.raises(FrameError):
+            decoder(0x201, data)
+    with pytest.raises(FrameError):
+        encode_motor_thermal(5, 20.0, 0)
+    with pytest.raises(FrameError):
+        encode_motor_thermal(1, math.nan, 0)
+    assert FrameChecker().check(0x222, bytes(spare)).verdict is Verdict.BAD_FORMAT
+    result = FrameChecker().check(0x222, data)
+    assert result.verdict is Verdict.INITIAL and result.wheel == 2
+    assert isinstance(result.sample, ThermalSample)
+
+
+def test_the_hot_path_does_not_load_cantools() -> None:
+    import subprocess
+    import sys
+
+    code = ("import sys, protocols.checker as c, protocols.telemetry as t; "
+            "d = t.encode_motor_telemetry(1, 0.5, 1.0, 2.0, 3); "
+            "c.FrameChecker().check(0x201, d); t.decode_frame(0x201, d); "
+            "print('cantools' in sys.modules, 'can' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60, check=True)
+    assert done.stdout.split() == ["False", "False"]
