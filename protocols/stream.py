@@ -47,8 +47,9 @@ negative), so a 6 s hole is 600 lost frames at 100 Hz where the wrapping counter
 15; a sender that stalls and then catches up loses nothing by this count.
 
 The period: ``StreamConfig.period_s`` (and 0.1 s for MotorThermal) until EmulatorStatus frames
-arrive; then ``1 / motor_rate_hz`` scaled by the ratio of frame time to simulated time between
-status frames, so a log recorded faster than real time is judged by its own clock.
+arrive; then ``1 / motor_rate_hz`` scaled by the ratio of frame time to simulated time over
+each second of status frames, so a log recorded faster than real time is judged by its own
+clock.
 
 Physically impossible samples (:class:`Plausibility`, bounds from the
 :class:`~protocols.motor.NominalMotor`):
@@ -111,6 +112,8 @@ _WHEEL_OF: Final[dict[int, int]] = {
     **dict(zip(MOTOR_THERMAL_IDS, WHEELS, strict=True)),
 }
 _THERMAL: Final = frozenset(MOTOR_THERMAL_IDS)
+#: Simulated time over which the frame-time scale is measured from status frames.
+SCALE_BASELINE_MS: Final = 1000
 
 
 @dataclass(frozen=True)
@@ -300,7 +303,6 @@ class StreamMonitor:
         self._wheels: dict[int, _WheelState] = {w: _WheelState() for w in WHEELS}
         self._motor_period_s = self.config.period_s
         self._time_scale = 1.0  # frame seconds per simulated second
-        self._scale_known = False
         self._status: tuple[float, int] | None = None
 
     # ------------------------------------------------------------------ period
@@ -312,20 +314,20 @@ class StreamMonitor:
         return self._motor_period_s
 
     def on_status(self, t_s: float, status: EmulatorStatus) -> None:
-        """An accepted EmulatorStatus at frame time ``t_s``: motor rate and time scale."""
-        previous = self._status
-        self._status = (t_s, status.sim_time_ms)
-        if previous is not None:
-            sim_s = (status.sim_time_ms - previous[1]) / 1000.0
-            frame_s = t_s - previous[0]
-            if 0.05 <= sim_s <= 1.0 and frame_s > 0:
-                scale = frame_s / sim_s
-                if 1e-3 <= scale <= 1e3:
-                    # The first interval sets it; then smoothed (receive jitter of a few ms
-                    # on a 100 ms interval).
-                    gain = 0.2 if self._scale_known else 1.0
-                    self._time_scale += gain * (scale - self._time_scale)
-                    self._scale_known = True
+        """An accepted EmulatorStatus at frame time ``t_s``: motor rate and time scale.
+
+        The time scale (frame seconds per simulated second) is measured over at least
+        ``SCALE_BASELINE_MS`` of simulated time, so one late status frame or a sender's
+        catch-up burst does not move the period.
+        """
+        anchor = self._status
+        if anchor is None or status.sim_time_ms < anchor[1] or t_s < anchor[0]:
+            self._status = (t_s, status.sim_time_ms)  # first frame, or the emulator restarted
+        elif status.sim_time_ms - anchor[1] >= SCALE_BASELINE_MS:
+            scale = (t_s - anchor[0]) / ((status.sim_time_ms - anchor[1]) / 1000.0)
+            if 1e-3 <= scale <= 1e3:
+                self._time_scale = scale
+            self._status = (t_s, status.sim_time_ms)
         if 10 <= status.motor_rate_hz <= 1000:
             self._motor_period_s = self._time_scale / status.motor_rate_hz
 

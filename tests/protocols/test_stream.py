@@ -208,6 +208,16 @@ def test_rejected_frames_and_other_identifiers() -> None:
     assert h.streams.on_frame(0.05, h.checker.check(0x210, status), status) is None
 
 
+def test_one_late_status_frame_does_not_move_the_period() -> None:
+    h = Harness.new()
+    for k in range(25):
+        status = encode_emulator_status(100 * k, running=True, realtime=True, counter=k % 16)
+        result = h.checker.check(0x210, status)
+        late = 0.3 if k == 1 else 0.0  # the second status frame 300 ms late
+        h.streams.on_status(k * 0.1 + late, result.sample)  # type: ignore[arg-type]
+    assert h.streams.period_s(W3) == pytest.approx(0.01, rel=0.01)
+
+
 def test_thermal_frames_are_judged_at_their_own_period() -> None:
     h = Harness.new()
     verdicts = [h.feed(i * 0.1, 0x223, encode_motor_thermal(3, 30.0 + 0.1 * i, i % 16))
@@ -219,17 +229,47 @@ def test_thermal_frames_are_judged_at_their_own_period() -> None:
 def test_status_frames_set_the_period_of_a_fast_log() -> None:
     h = Harness.new()
     # A log recorded 5 times faster than real time: 2 ms between frames of one wheel.
-    for k in range(5):
+    for k in range(12):
         status = encode_emulator_status(100 * k, running=True, realtime=False, counter=k)
         result = h.checker.check(0x210, status)
         assert result.sample is not None
         h.streams.on_status(k * 0.02, result.sample)  # type: ignore[arg-type]
     assert h.streams.period_s(W3) == pytest.approx(0.002, rel=0.05)
-    verdicts = [h.feed(0.1 + i * 0.002, W3, motor(i)) for i in range(300)]
+    verdicts = [h.feed(0.3 + i * 0.002, W3, motor(i)) for i in range(300)]
     assert all(v.consistent for v in verdicts)
 
 
 # ---------------------------------------------------------------------------- plausibility
+
+
+def test_the_fdi_holds_a_conflicted_wheel_without_calling_it_lost() -> None:
+    from ground_station.fdi import RoverFdi
+
+    fdi = RoverFdi("rover1")
+    out = []
+    for i in range(100):  # healthy frames, then 1 s of an inconsistent stream, then healthy
+        t = i * 0.01
+        out += fdi.on_sample(t, 3, 0.5, 14.0, 6.0)
+        out += fdi.on_integrity(t, 3, True)
+        out += fdi.on_tick(t)
+    for i in range(100, 200):
+        t = i * 0.01
+        out += fdi.on_integrity(t, 3, False, "two frames with counter 4 and different content")
+        out += fdi.on_tick(t)
+    assert fdi.conflict_state(3) is AlertState.CONFIRMED
+    for i in range(200, 300):
+        t = i * 0.01
+        out += fdi.on_integrity(t, 3, True)
+        out += fdi.on_sample(t, 3, 0.5, 14.0, 6.0)
+        out += fdi.on_tick(t)
+    kinds = [(r.kind, r.state) for r in out]
+    assert kinds == [(AlertKind.TELEMETRY_CONFLICT, AlertState.SUSPECTED),
+                     (AlertKind.TELEMETRY_CONFLICT, AlertState.CONFIRMED),
+                     (AlertKind.TELEMETRY_CONFLICT, AlertState.CLEARED)]
+    assert out[0].wheel == 3 and "different content" in out[0].detail
+    assert fdi.conflict_state(3) is None
+    fdi.on_temperature(3.0, 3, 41.5)
+    assert fdi.temperature_c(3) == 41.5 and fdi.temperature_c(1) is None
 
 
 def test_plausibility_bounds_from_table_i() -> None:
