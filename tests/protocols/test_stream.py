@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from emulator.faults import FaultModel, Schedule, ShortCircuitFault
 from emulator.mission import resolve_mission
@@ -19,6 +21,7 @@ from emulator.sim import RoverSim
 from ground_station.pipeline import MonitorPipeline
 from protocols.alerts import AlertKind, AlertRecord, AlertState
 from protocols.checker import FrameChecker
+from protocols.crc import frame_crc
 from protocols.motor import TABLE_I, NominalMotor
 from protocols.stream import (
     IntegrityReason,
@@ -412,3 +415,48 @@ def test_a_real_short_is_still_confirmed() -> None:
                  and r.state is AlertState.CONFIRMED]
     assert confirmed and confirmed[0].wheel == 2 and confirmed[0].model == "B"
     assert not [r for r in records if r.kind is AlertKind.TELEMETRY_CONFLICT]
+
+
+# ---------------------------------------------------------------------------- properties
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(0.0, 0.05), st.sampled_from([0x201, 0x203, 0x223, 0x210]),
+                          st.binary(min_size=0, max_size=9)), max_size=80))
+def test_any_frames_give_a_verdict_and_never_raise(frames: list[tuple[float, int, bytes]]
+                                                   ) -> None:
+    h = Harness(FrameChecker(), StreamMonitor())
+    t = 0.0
+    for dt, ident, body in frames:
+        t += dt
+        data = body
+        if len(body) == 8:  # make some of them valid, so they reach the sequence checks
+            data = body[:6] + bytes([body[6] & 0x0F])
+            data += bytes([frame_crc(ident, data)])
+        result = h.checker.check(ident, data)
+        verdict = h.streams.on_frame(t, result, data)
+        assert verdict is None or verdict.wheel in (1, 2, 3, 4)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(-0.3, 0.3), st.integers(0, 3)), min_size=50, max_size=400))
+def test_a_genuine_stream_with_jitter_and_losses_never_alarms(
+        steps: list[tuple[float, int]]) -> None:
+    # Each step: timestamp jitter within +-0.3 period, and 0-3 frames lost before it.
+    h = Harness.new()
+    k = 0
+    for jitter, lost in steps:
+        k += 1 + lost
+        v = h.feed((k + jitter) * PERIOD_S, W3, motor(k, 0.5))
+        assert v.consistent and v.reason is None, (k, jitter, lost)
+
+
+def test_the_summary_counts_a_long_hole_by_the_clock() -> None:
+    pipeline = MonitorPipeline("rover1")
+    for i in range(100):
+        pipeline.on_frame(i * PERIOD_S, W3, motor(i))
+    for i in range(700, 710):  # 6 s later
+        pipeline.on_frame(i * PERIOD_S, W3, motor(i))
+    row = dict(pipeline.summary_rows())["wheel 3"]
+    assert row["lost"] == pytest.approx(600, abs=3)
+    assert row.get("ok_some_lost", 0) <= 1
