@@ -47,9 +47,9 @@ negative), so a 6 s hole is 600 lost frames at 100 Hz where the wrapping counter
 15; a sender that stalls and then catches up loses nothing by this count.
 
 The period: ``StreamConfig.period_s`` (and 0.1 s for MotorThermal) until EmulatorStatus frames
-arrive; then ``1 / motor_rate_hz`` scaled by the ratio of frame time to simulated time over
-each second of status frames, so a log recorded faster than real time is judged by its own
-clock.
+arrive; then ``1 / motor_rate_hz`` (believed once three status frames in a row agree on it)
+scaled by the ratio of frame time to simulated time over each second of status frames, so a
+log recorded faster than real time is judged by its own clock.
 
 Physically impossible samples (:class:`Plausibility`, bounds from the
 :class:`~protocols.motor.NominalMotor`):
@@ -114,6 +114,8 @@ _WHEEL_OF: Final[dict[int, int]] = {
 _THERMAL: Final = frozenset(MOTOR_THERMAL_IDS)
 #: Simulated time over which the frame-time scale is measured from status frames.
 SCALE_BASELINE_MS: Final = 1000
+#: Status frames in a row that must agree before a new motor rate is believed.
+RATE_VOTES: Final = 3
 
 
 @dataclass(frozen=True)
@@ -303,6 +305,9 @@ class StreamMonitor:
         self._wheels: dict[int, _WheelState] = {w: _WheelState() for w in WHEELS}
         self._motor_period_s = self.config.period_s
         self._time_scale = 1.0  # frame seconds per simulated second
+        self._rate_hz: int | None = None
+        self._rate_candidate: int | None = None
+        self._rate_votes = 0
         self._status: tuple[float, int] | None = None
 
     # ------------------------------------------------------------------ period
@@ -328,8 +333,17 @@ class StreamMonitor:
             if 1e-3 <= scale <= 1e3:
                 self._time_scale = scale
             self._status = (t_s, status.sim_time_ms)
-        if 10 <= status.motor_rate_hz <= 1000:
-            self._motor_period_s = self._time_scale / status.motor_rate_hz
+        # A new motor rate counts after RATE_VOTES status frames in a row agree on it, so one
+        # forged status frame cannot blind the counter checks.
+        rate = status.motor_rate_hz
+        if rate == self._rate_candidate:
+            self._rate_votes += 1
+        else:
+            self._rate_candidate, self._rate_votes = rate, 1
+        if 10 <= rate <= 1000 and (self._rate_votes >= RATE_VOTES or rate == self._rate_hz):
+            self._rate_hz = rate
+        if self._rate_hz is not None:
+            self._motor_period_s = self._time_scale / self._rate_hz
 
     # ------------------------------------------------------------------ frames
 

@@ -221,6 +221,24 @@ def test_one_late_status_frame_does_not_move_the_period() -> None:
     assert h.streams.period_s(W3) == pytest.approx(0.01, rel=0.01)
 
 
+def test_a_forged_status_frame_does_not_change_the_period() -> None:
+    h = Harness.new()
+
+    def status(k: int, rate_hz: float) -> None:
+        data = encode_emulator_status(100 * k, running=True, realtime=True,
+                                      motor_rate_hz=rate_hz, counter=k % 16)
+        h.streams.on_status(k * 0.1, h.checker.check(0x210, data).sample)  # type: ignore[arg-type]
+
+    for k in range(5):
+        status(k, 100)
+    status(5, 1000)  # one forged claim of 1000 Hz
+    status(6, 100)
+    assert h.streams.period_s(W3) == pytest.approx(0.01)
+    for k in range(7, 10):  # a rate that really changed: three in a row
+        status(k, 250)
+    assert h.streams.period_s(W3) == pytest.approx(0.004)
+
+
 def test_thermal_frames_are_judged_at_their_own_period() -> None:
     h = Harness.new()
     verdicts = [h.feed(i * 0.1, 0x223, encode_motor_thermal(3, 30.0 + 0.1 * i, i % 16))
