@@ -146,8 +146,17 @@ class AlertSinks:
 
     def alert(self, record: AlertRecord) -> None:
         if self.file is not None:
-            self.file.write(to_json(record) + "\n")
-            self.file.flush()
+            try:
+                self.file.write(to_json(record) + "\n")
+                self.file.flush()
+            except OSError as exc:  # e.g. a full disk: the other sinks and detection go on
+                print(f"warning: --alerts file stopped: {exc.strerror or exc}", file=sys.stderr)
+                broken, self.file = self.file, None
+                if self._own_file:
+                    try:
+                        broken.close()
+                    except OSError:
+                        pass
         if self.zenoh is not None:
             self.zenoh.publish_alert(record)
         for out, rep in self.mavlink:
