@@ -135,3 +135,43 @@ def test_the_cli_refuses_mf4_with_one_line(tmp_path: Path,
         assert main([verb, "--log", str(tmp_path / "run.mf4")]) == 1
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("error: ") and "logconvert" in err[0]
+
+
+needs_dev_full = pytest.mark.skipif(not Path("/dev/full").exists(), reason="no /dev/full")
+
+
+@needs_dev_full
+@pytest.mark.parametrize("suffix", [".log", ".blf", ".csv"])
+def test_a_real_writer_on_a_full_device_fails_once_and_closes(tmp_path: Path,
+                                                              suffix: str) -> None:
+    path = tmp_path / f"run{suffix}"
+    path.symlink_to("/dev/full")  # every write that reaches the device: ENOSPC
+    clock = Clock()
+    rec = Recorder(path, clock=clock)
+    failures = []
+    for k in range(2000):
+        clock.t_s = k * 0.01
+        failure = rec.write(_message(k))
+        if failure is not None:
+            failures.append(failure)
+    assert len(failures) == 1 and "ENOSPC" in failures[0].error
+    assert str(path) in failures[0].message()
+    assert rec.close() is None
+
+
+@needs_dev_full
+def test_the_monitor_survives_a_full_alerts_file(capsys: pytest.CaptureFixture[str]) -> None:
+    import argparse
+
+    from ground_station.cli_monitor import AlertSinks
+    from protocols.alerts import AlertKind, AlertRecord, AlertState
+
+    args = argparse.Namespace(alerts="/dev/full", zenoh_port=0, mavlink=["none"],
+                              rover="rover1")
+    sinks = AlertSinks(args, lambda: {})
+    record = AlertRecord("rover1", 2, AlertKind.SHORT_CIRCUIT, AlertState.SUSPECTED, None,
+                         None, 1.0)
+    sinks.alert(record)
+    sinks.alert(record)
+    sinks.close()
+    assert "--alerts file stopped" in capsys.readouterr().err
