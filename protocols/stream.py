@@ -57,14 +57,16 @@ Physically impossible samples (:class:`Plausibility`, bounds from the
 * ``|V| > supply_voltage_v * (1 + voltage_margin_rel) + voltage_margin_v``;
 * ``|w| > speed_margin * w_max``, with ``w_max`` the largest unloaded steady-state speed of a
   motor with any Model B short up to ``max_ratio`` at the supply voltage (a short lowers Ke,
-  so a shorted motor can turn faster than the healthy no-load speed; Table I: 44 rad/s at
-  12 V, 1.3 x the healthy 34 rad/s);
+  so a shorted motor can turn faster than the healthy no-load speed; Table I with its
+  tolerances: 51 rad/s at 12 V against the healthy 34 rad/s, so the bound is 77 rad/s);
 * ``|I| > current_margin * (|V| + Ke_hi |w|) / R_short_min + rated_current_a``: the current
   the frame's own voltage and back-EMF could drive through the lowest resistance any short
   up to ``max_ratio`` leaves (``R_short_min = R_cold_low (1 - max_ratio)``; the electrical
   time constant is 25 us, so the current is quasi-static). A severe short is therefore never
   called corruption (a Model B 90 % short draws 17 A at 7 V, well inside), but 30 A with no
-  voltage and no speed is;
+  voltage and no speed is (Table I: 1.6 A at standstill, 62 A at 7 V and 15 rad/s; a
+  current above the signal range cannot be sent, so in practice this catches currents with
+  neither voltage nor speed to drive them);
 * a winding temperature outside ``ambient_min_c - 30`` .. ``winding_max_c + 150`` degC.
 
 Pure: no I/O, no clock; time is the frames' timestamps.
