@@ -108,9 +108,9 @@ class FdiConfig:
     #: the time from ``torque_skip_s`` after it; ``torque_sigma_nm`` is the spread of the
     #: rover's total apparent-load change without a fault (terrain), N m.
     use_torque_balance: bool = True
-    torque_after_s: float = 0.8
+    torque_after_s: float = 0.25
     torque_before_s: float = 1.0
-    torque_skip_s: float = 0.2
+    torque_skip_s: float = 0.05
     torque_sigma_nm: float = 0.008
 
     def __post_init__(self) -> None:

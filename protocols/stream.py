@@ -47,8 +47,9 @@ negative), so a 6 s hole is 600 lost frames at 100 Hz where the wrapping counter
 15; a sender that stalls and then catches up loses nothing by this count.
 
 The period: ``StreamConfig.period_s`` (and 0.1 s for MotorThermal) until EmulatorStatus frames
-arrive; then ``1 / motor_rate_hz`` scaled by the ratio of frame time to simulated time between
-status frames, so a log recorded faster than real time is judged by its own clock.
+arrive; then ``1 / motor_rate_hz`` (believed once three status frames in a row agree on it)
+scaled by the ratio of frame time to simulated time over each second of status frames, so a
+log recorded faster than real time is judged by its own clock.
 
 Physically impossible samples (:class:`Plausibility`, bounds from the
 :class:`~protocols.motor.NominalMotor`):
@@ -56,14 +57,16 @@ Physically impossible samples (:class:`Plausibility`, bounds from the
 * ``|V| > supply_voltage_v * (1 + voltage_margin_rel) + voltage_margin_v``;
 * ``|w| > speed_margin * w_max``, with ``w_max`` the largest unloaded steady-state speed of a
   motor with any Model B short up to ``max_ratio`` at the supply voltage (a short lowers Ke,
-  so a shorted motor can turn faster than the healthy no-load speed; Table I: 44 rad/s at
-  12 V, 1.3 x the healthy 34 rad/s);
+  so a shorted motor can turn faster than the healthy no-load speed; Table I with its
+  tolerances: 51 rad/s at 12 V against the healthy 34 rad/s, so the bound is 77 rad/s);
 * ``|I| > current_margin * (|V| + Ke_hi |w|) / R_short_min + rated_current_a``: the current
   the frame's own voltage and back-EMF could drive through the lowest resistance any short
   up to ``max_ratio`` leaves (``R_short_min = R_cold_low (1 - max_ratio)``; the electrical
   time constant is 25 us, so the current is quasi-static). A severe short is therefore never
   called corruption (a Model B 90 % short draws 17 A at 7 V, well inside), but 30 A with no
-  voltage and no speed is;
+  voltage and no speed is (Table I: 1.6 A at standstill, 62 A at 7 V and 15 rad/s; a
+  current above the signal range cannot be sent, so in practice this catches currents with
+  neither voltage nor speed to drive them);
 * a winding temperature outside ``ambient_min_c - 30`` .. ``winding_max_c + 150`` degC.
 
 Pure: no I/O, no clock; time is the frames' timestamps.
@@ -111,6 +114,10 @@ _WHEEL_OF: Final[dict[int, int]] = {
     **dict(zip(MOTOR_THERMAL_IDS, WHEELS, strict=True)),
 }
 _THERMAL: Final = frozenset(MOTOR_THERMAL_IDS)
+#: Simulated time over which the frame-time scale is measured from status frames.
+SCALE_BASELINE_MS: Final = 1000
+#: Status frames in a row that must agree before a new motor rate is believed.
+RATE_VOTES: Final = 3
 
 
 @dataclass(frozen=True)
@@ -300,7 +307,9 @@ class StreamMonitor:
         self._wheels: dict[int, _WheelState] = {w: _WheelState() for w in WHEELS}
         self._motor_period_s = self.config.period_s
         self._time_scale = 1.0  # frame seconds per simulated second
-        self._scale_known = False
+        self._rate_hz: int | None = None
+        self._rate_candidate: int | None = None
+        self._rate_votes = 0
         self._status: tuple[float, int] | None = None
 
     # ------------------------------------------------------------------ period
@@ -312,22 +321,31 @@ class StreamMonitor:
         return self._motor_period_s
 
     def on_status(self, t_s: float, status: EmulatorStatus) -> None:
-        """An accepted EmulatorStatus at frame time ``t_s``: motor rate and time scale."""
-        previous = self._status
-        self._status = (t_s, status.sim_time_ms)
-        if previous is not None:
-            sim_s = (status.sim_time_ms - previous[1]) / 1000.0
-            frame_s = t_s - previous[0]
-            if 0.05 <= sim_s <= 1.0 and frame_s > 0:
-                scale = frame_s / sim_s
-                if 1e-3 <= scale <= 1e3:
-                    # The first interval sets it; then smoothed (receive jitter of a few ms
-                    # on a 100 ms interval).
-                    gain = 0.2 if self._scale_known else 1.0
-                    self._time_scale += gain * (scale - self._time_scale)
-                    self._scale_known = True
-        if 10 <= status.motor_rate_hz <= 1000:
-            self._motor_period_s = self._time_scale / status.motor_rate_hz
+        """An accepted EmulatorStatus at frame time ``t_s``: motor rate and time scale.
+
+        The time scale (frame seconds per simulated second) is measured over at least
+        ``SCALE_BASELINE_MS`` of simulated time, so one late status frame or a sender's
+        catch-up burst does not move the period.
+        """
+        anchor = self._status
+        if anchor is None or status.sim_time_ms < anchor[1] or t_s < anchor[0]:
+            self._status = (t_s, status.sim_time_ms)  # first frame, or the emulator restarted
+        elif status.sim_time_ms - anchor[1] >= SCALE_BASELINE_MS:
+            scale = (t_s - anchor[0]) / ((status.sim_time_ms - anchor[1]) / 1000.0)
+            if 1e-3 <= scale <= 1e3:
+                self._time_scale = scale
+            self._status = (t_s, status.sim_time_ms)
+        # A new motor rate counts after RATE_VOTES status frames in a row agree on it, so one
+        # forged status frame cannot blind the counter checks.
+        rate = status.motor_rate_hz
+        if rate == self._rate_candidate:
+            self._rate_votes += 1
+        else:
+            self._rate_candidate, self._rate_votes = rate, 1
+        if 10 <= rate <= 1000 and (self._rate_votes >= RATE_VOTES or rate == self._rate_hz):
+            self._rate_hz = rate
+        if self._rate_hz is not None:
+            self._motor_period_s = self._time_scale / self._rate_hz
 
     # ------------------------------------------------------------------ frames
 

@@ -3,10 +3,8 @@ loopback-only URLs, and an end-to-end run over UDP on 127.0.0.1."""
 
 from __future__ import annotations
 
-import ast
 import io
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -81,21 +79,6 @@ def _by_id(messages: list, msg_id: int) -> list:
 
 
 # -- the pure core stays pure -----------------------------------------------------------------
-
-
-@pytest.mark.parametrize("module", ["mavlink_messages", "mavlink_reporter", "mavlink_transport"])
-def test_modules_import_no_transport_at_module_level(module):
-    path = Path(mo.__file__).with_name(f"{module}.py")
-    tree = ast.parse(path.read_text())
-    top_level = set()
-    for node in tree.body:  # module level only: the transport imports mavutil lazily
-        if isinstance(node, ast.Import):
-            top_level.update(a.name.split(".")[0] for a in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            top_level.add(node.module)
-    forbidden = {"socket", "time", "threading", "pymavlink.mavutil", "emulator"}
-    assert not top_level & forbidden
-    assert not any(name.startswith("emulator") for name in top_level)
 
 
 def test_the_pure_core_loads_no_socket_or_clock():

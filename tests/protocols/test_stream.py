@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from emulator.faults import FaultModel, Schedule, ShortCircuitFault
 from emulator.mission import resolve_mission
@@ -19,6 +21,7 @@ from emulator.sim import RoverSim
 from ground_station.pipeline import MonitorPipeline
 from protocols.alerts import AlertKind, AlertRecord, AlertState
 from protocols.checker import FrameChecker
+from protocols.crc import frame_crc
 from protocols.motor import TABLE_I, NominalMotor
 from protocols.stream import (
     IntegrityReason,
@@ -208,6 +211,34 @@ def test_rejected_frames_and_other_identifiers() -> None:
     assert h.streams.on_frame(0.05, h.checker.check(0x210, status), status) is None
 
 
+def test_one_late_status_frame_does_not_move_the_period() -> None:
+    h = Harness.new()
+    for k in range(25):
+        status = encode_emulator_status(100 * k, running=True, realtime=True, counter=k % 16)
+        result = h.checker.check(0x210, status)
+        late = 0.3 if k == 1 else 0.0  # the second status frame 300 ms late
+        h.streams.on_status(k * 0.1 + late, result.sample)  # type: ignore[arg-type]
+    assert h.streams.period_s(W3) == pytest.approx(0.01, rel=0.01)
+
+
+def test_a_forged_status_frame_does_not_change_the_period() -> None:
+    h = Harness.new()
+
+    def status(k: int, rate_hz: float) -> None:
+        data = encode_emulator_status(100 * k, running=True, realtime=True,
+                                      motor_rate_hz=rate_hz, counter=k % 16)
+        h.streams.on_status(k * 0.1, h.checker.check(0x210, data).sample)  # type: ignore[arg-type]
+
+    for k in range(5):
+        status(k, 100)
+    status(5, 1000)  # one forged claim of 1000 Hz
+    status(6, 100)
+    assert h.streams.period_s(W3) == pytest.approx(0.01)
+    for k in range(7, 10):  # a rate that really changed: three in a row
+        status(k, 250)
+    assert h.streams.period_s(W3) == pytest.approx(0.004)
+
+
 def test_thermal_frames_are_judged_at_their_own_period() -> None:
     h = Harness.new()
     verdicts = [h.feed(i * 0.1, 0x223, encode_motor_thermal(3, 30.0 + 0.1 * i, i % 16))
@@ -219,17 +250,47 @@ def test_thermal_frames_are_judged_at_their_own_period() -> None:
 def test_status_frames_set_the_period_of_a_fast_log() -> None:
     h = Harness.new()
     # A log recorded 5 times faster than real time: 2 ms between frames of one wheel.
-    for k in range(5):
+    for k in range(12):
         status = encode_emulator_status(100 * k, running=True, realtime=False, counter=k)
         result = h.checker.check(0x210, status)
         assert result.sample is not None
         h.streams.on_status(k * 0.02, result.sample)  # type: ignore[arg-type]
     assert h.streams.period_s(W3) == pytest.approx(0.002, rel=0.05)
-    verdicts = [h.feed(0.1 + i * 0.002, W3, motor(i)) for i in range(300)]
+    verdicts = [h.feed(0.3 + i * 0.002, W3, motor(i)) for i in range(300)]
     assert all(v.consistent for v in verdicts)
 
 
 # ---------------------------------------------------------------------------- plausibility
+
+
+def test_the_fdi_holds_a_conflicted_wheel_without_calling_it_lost() -> None:
+    from ground_station.fdi import RoverFdi
+
+    fdi = RoverFdi("rover1")
+    out = []
+    for i in range(100):  # healthy frames, then 1 s of an inconsistent stream, then healthy
+        t = i * 0.01
+        out += fdi.on_sample(t, 3, 0.5, 14.0, 6.0)
+        out += fdi.on_integrity(t, 3, True)
+        out += fdi.on_tick(t)
+    for i in range(100, 200):
+        t = i * 0.01
+        out += fdi.on_integrity(t, 3, False, "two frames with counter 4 and different content")
+        out += fdi.on_tick(t)
+    assert fdi.conflict_state(3) is AlertState.CONFIRMED
+    for i in range(200, 300):
+        t = i * 0.01
+        out += fdi.on_integrity(t, 3, True)
+        out += fdi.on_sample(t, 3, 0.5, 14.0, 6.0)
+        out += fdi.on_tick(t)
+    kinds = [(r.kind, r.state) for r in out]
+    assert kinds == [(AlertKind.TELEMETRY_CONFLICT, AlertState.SUSPECTED),
+                     (AlertKind.TELEMETRY_CONFLICT, AlertState.CONFIRMED),
+                     (AlertKind.TELEMETRY_CONFLICT, AlertState.CLEARED)]
+    assert out[0].wheel == 3 and "different content" in out[0].detail
+    assert fdi.conflict_state(3) is None
+    fdi.on_temperature(3.0, 3, 41.5)
+    assert fdi.temperature_c(3) == 41.5 and fdi.temperature_c(1) is None
 
 
 def test_plausibility_bounds_from_table_i() -> None:
@@ -372,3 +433,48 @@ def test_a_real_short_is_still_confirmed() -> None:
                  and r.state is AlertState.CONFIRMED]
     assert confirmed and confirmed[0].wheel == 2 and confirmed[0].model == "B"
     assert not [r for r in records if r.kind is AlertKind.TELEMETRY_CONFLICT]
+
+
+# ---------------------------------------------------------------------------- properties
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(0.0, 0.05), st.sampled_from([0x201, 0x203, 0x223, 0x210]),
+                          st.binary(min_size=0, max_size=9)), max_size=80))
+def test_any_frames_give_a_verdict_and_never_raise(frames: list[tuple[float, int, bytes]]
+                                                   ) -> None:
+    h = Harness(FrameChecker(), StreamMonitor())
+    t = 0.0
+    for dt, ident, body in frames:
+        t += dt
+        data = body
+        if len(body) == 8:  # make some of them valid, so they reach the sequence checks
+            data = body[:6] + bytes([body[6] & 0x0F])
+            data += bytes([frame_crc(ident, data)])
+        result = h.checker.check(ident, data)
+        verdict = h.streams.on_frame(t, result, data)
+        assert verdict is None or verdict.wheel in (1, 2, 3, 4)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(-0.3, 0.3), st.integers(0, 3)), min_size=50, max_size=400))
+def test_a_genuine_stream_with_jitter_and_losses_never_alarms(
+        steps: list[tuple[float, int]]) -> None:
+    # Each step: timestamp jitter within +-0.3 period, and 0-3 frames lost before it.
+    h = Harness.new()
+    k = 0
+    for jitter, lost in steps:
+        k += 1 + lost
+        v = h.feed((k + jitter) * PERIOD_S, W3, motor(k, 0.5))
+        assert v.consistent and v.reason is None, (k, jitter, lost)
+
+
+def test_the_summary_counts_a_long_hole_by_the_clock() -> None:
+    pipeline = MonitorPipeline("rover1")
+    for i in range(100):
+        pipeline.on_frame(i * PERIOD_S, W3, motor(i))
+    for i in range(700, 710):  # 6 s later
+        pipeline.on_frame(i * PERIOD_S, W3, motor(i))
+    row = dict(pipeline.summary_rows())["wheel 3"]
+    assert row["lost"] == pytest.approx(600, abs=3)
+    assert row.get("ok_some_lost", 0) <= 1
