@@ -47,8 +47,10 @@ negative), so a 6 s hole is 600 lost frames at 100 Hz where the wrapping counter
 15; a sender that stalls and then catches up loses nothing by this count.
 
 The period: ``StreamConfig.period_s`` (and 0.1 s for MotorThermal) until EmulatorStatus frames
-arrive; then ``1 / motor_rate_hz`` (believed once three status frames in a row agree on it)
-scaled by the ratio of frame time to simulated time over each second of status frames, so a
+arrive (a sender without them, e.g. another simulator at 200 Hz, has each identifier's period
+learnt from its first clean frames, see :meth:`StreamMonitor._learn_period`); then
+``1 / motor_rate_hz`` (believed once three status frames in a row agree on it) scaled by the
+ratio of frame time to simulated time over each second of status frames, so a
 log recorded faster than real time is judged by its own clock.
 
 Physically impossible samples (:class:`Plausibility`, bounds from the
@@ -208,6 +210,12 @@ class PlausibilityCheck:
         return None
 
 
+#: Counter steps that must agree before a foreign sender's period is adopted, and its bounds.
+LEARN_STEPS: Final = 32
+LEARN_MIN_PERIOD_S: Final = 0.0005
+LEARN_MAX_PERIOD_S: Final = 0.2
+
+
 @dataclass(frozen=True)
 class StreamConfig:
     """Settings of :class:`StreamMonitor` (periods in s of frame time; see module docstring)."""
@@ -263,7 +271,8 @@ class _Track:
     """Sequence state of one identifier."""
 
     __slots__ = ("last_counter", "last_t", "last_payload", "pending", "pending_t",
-                 "tokens", "tokens_t", "expected", "received", "first_t", "lost_by_counter")
+                 "tokens", "tokens_t", "expected", "received", "first_t", "lost_by_counter",
+                 "steps", "learnt_period_s")
 
     def __init__(self) -> None:
         self.last_counter: int | None = None
@@ -277,6 +286,8 @@ class _Track:
         self.received = 0
         self.first_t: float | None = None
         self.lost_by_counter = 0
+        self.steps: list[float] = []  # seconds per counter step, while learning the period
+        self.learnt_period_s: float | None = None
 
 
 class _WheelState:
@@ -318,7 +329,33 @@ class StreamMonitor:
         """The period the identifier is judged against now (frame seconds)."""
         if arbitration_id in _THERMAL:
             return THERMAL_CYCLE_S * self._time_scale
+        if self._rate_hz is None:
+            track = self._tracks.get(arbitration_id)
+            if track is not None and track.learnt_period_s is not None:
+                return track.learnt_period_s
         return self._motor_period_s
+
+    def _learn_period(self, track: _Track, t_s: float, frame: bytes) -> None:
+        """Without EmulatorStatus frames (a foreign sender), learn an identifier's period from
+        its first clean frames: the median time per counter step, adopted once
+        ``LEARN_STEPS`` steps agree (interquartile range under half the median), then fixed,
+        so a later second source or forger cannot move it. A sender at 200 Hz or 1 kHz is
+        then judged by its own rate, not the 100 Hz default."""
+        if track.learnt_period_s is not None or track.last_counter is None:
+            return
+        d = ((frame[6] & 0x0F) - track.last_counter) % COUNTER_MODULUS
+        dt = t_s - track.last_t
+        if not (1 <= d <= 3 and dt > 0.0):
+            return
+        track.steps.append(dt / d)
+        if len(track.steps) < LEARN_STEPS:
+            return
+        steps = sorted(track.steps)
+        n = len(steps)
+        median, q1, q3 = steps[n // 2], steps[n // 4], steps[(3 * n) // 4]
+        if q3 - q1 < 0.5 * median and LEARN_MIN_PERIOD_S <= median <= LEARN_MAX_PERIOD_S:
+            track.learnt_period_s = median
+        track.steps = track.steps[n // 2:]
 
     def on_status(self, t_s: float, status: EmulatorStatus) -> None:
         """An accepted EmulatorStatus at frame time ``t_s``: motor rate and time scale.
@@ -381,6 +418,8 @@ class StreamMonitor:
             if reason is None:
                 reason, detail = IntegrityReason.IMPLAUSIBLE, why
         if result.accepted:
+            if reason is None and ident not in _THERMAL:
+                self._learn_period(track, t_s, frame)
             self._accept(track, t_s, frame, period, result.lost)
         return self._conclude(wheel, ws, track, t_s, reason, detail, implausible, sample)
 

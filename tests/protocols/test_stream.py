@@ -171,7 +171,11 @@ def test_two_interleaved_sources_raise_the_alarm() -> None:
 
 def test_too_many_frames_with_a_consistent_counter_is_a_wrong_period() -> None:
     h = Harness.new()
-    verdicts = [h.feed(i * PERIOD_S / 3, W3, motor(i)) for i in range(400)]  # 300 Hz
+    for k in range(4):  # the emulator says 100 Hz
+        data = encode_emulator_status(100 * k, running=True, realtime=True, motor_rate_hz=100,
+                                      counter=k % 16)
+        h.streams.on_status(k * 0.1, h.checker.check(0x210, data).sample)  # type: ignore[arg-type]
+    verdicts = [h.feed(0.4 + i * PERIOD_S / 3, W3, motor(i)) for i in range(400)]  # 300 Hz
     assert any(v.reason is IntegrityReason.TOO_MANY_FRAMES for v in verdicts)
     assert not verdicts[-1].consistent
 
