@@ -110,9 +110,28 @@ def wheel_health(w: WheelSnapshot) -> dict[str, Any]:
         "state": _state_word(w) if state is not None or w.status is not None else None,
         "model": None if w.model is None else w.model.value, "ratio": w.ratio,
         "noise_v": w.noise_v, "frames": w.frames,
+        "ratio_sigma": w.ratio_sigma, "pattern": w.pattern, "duty": w.duty,
+        "resistance_ohm": w.resistance_ohm, "resistance_sigma_ohm": w.resistance_sigma_ohm,
+        "emf_constant_v_s_rad": w.emf_constant_v_s_rad, "emf_sigma_v_s_rad": w.emf_sigma_v_s_rad,
+        "temperature_c": w.temperature_c,
         "short_state": None if w.short_state is None else w.short_state.value,
         "lost_state": None if w.lost_state is None else w.lost_state.value,
     }
+
+
+def _pm(value: float | None, sigma: float | None, spec: str) -> str:
+    """``value +- sigma`` for the live view, ``-`` when unknown."""
+    if value is None:
+        return "-"
+    return f"{value:{spec}}" if sigma is None else f"{value:{spec}}+-{sigma:{spec}}"
+
+
+def _delta_cell(w: WheelSnapshot) -> str:
+    """The short's delta as it moves, with its uncertainty and pattern."""
+    text = _pm(w.ratio, w.ratio_sigma, ".2f")
+    if w.pattern == "intermittent" and w.duty is not None:
+        text += f" (intermittent {w.duty:.0%})"
+    return text
 
 
 def _state_word(w: WheelSnapshot) -> str:
@@ -406,13 +425,16 @@ class _View:
 
         table = Table(title=f"rover-hil monitor: {snap.rover}, {pipeline.counts.frames} frames")
         for col in ("wheel", "current A", "speed rad/s", "voltage V", "residual V",
-                    "statistic", "state", "model", "ratio"):
+                    "statistic", "R ohm", "Ke V s/rad", "state", "model", "delta"):
             table.add_column(col, justify="right")
         for w in snap.wheels:
             table.add_row(str(w.wheel), _fmt(w.current_a, ".3f"), _fmt(w.speed_rad_s, ".2f"),
                           _fmt(w.voltage_v, ".2f"), _fmt(w.residual_v, "+.3f"),
-                          _fmt(w.statistic, ".1f"), _state_word(w),
-                          "-" if w.model is None else w.model.value, _fmt(w.ratio, ".2f"))
+                          _fmt(w.statistic, ".1f"),
+                          _pm(w.resistance_ohm, w.resistance_sigma_ohm, ".2f"),
+                          _pm(w.emf_constant_v_s_rad, w.emf_sigma_v_s_rad, ".3f"),
+                          _state_word(w), "-" if w.model is None else w.model.value,
+                          _delta_cell(w))
         return Group(table, *self._recent)
 
     def close(self) -> None:

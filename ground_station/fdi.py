@@ -130,6 +130,10 @@ class WheelSnapshot:
     """One wheel's latest state. Values are None before its first frame.
 
     ``short_state`` / ``lost_state`` / ``corrupt_state``: the open alert of that kind, or None.
+    ``ratio_sigma``: 1-sigma of ``ratio`` when it comes from the parameter estimate;
+    ``resistance_ohm`` / ``emf_constant_v_s_rad`` and their sigmas: the continuous estimate
+    (R at the reference temperature when ``temperature_c`` is known); ``pattern`` /
+    ``duty``: ``steady`` or ``intermittent`` and the shorted fraction of the time.
     """
 
     wheel: int
@@ -148,6 +152,14 @@ class WheelSnapshot:
     corrupt_state: AlertState | None
     frames: int
     stale_frames: int
+    ratio_sigma: float | None = None
+    resistance_ohm: float | None = None
+    resistance_sigma_ohm: float | None = None
+    emf_constant_v_s_rad: float | None = None
+    emf_sigma_v_s_rad: float | None = None
+    temperature_c: float | None = None
+    pattern: str | None = None
+    duty: float | None = None
 
 
 @dataclass(frozen=True)
@@ -220,6 +232,7 @@ class _Wheel:
         self.votes: dict[ShortModel, int] = {ShortModel.A: 0, ShortModel.B: 0}
         self.pattern: str | None = None
         self.duty: float | None = None
+        self.ratio_sigma: float | None = None
         self.temperature_c: float | None = None
         self.held = False  # samples withheld: the stream is inconsistent
 
@@ -318,6 +331,8 @@ class RoverFdi:
         model, ratio, ready, pattern, duty = self._pattern(
             ws, verdict, t_s, current_a, speed_rad_s, change, model, ratio, ready)
         ws.model, ws.ratio = model, ratio
+        ws.ratio_sigma = (named_by.ratio_sigma if named_by is not None and pattern != "intermittent"
+                          else None)
         ws.pattern, ws.duty = pattern, duty
         # An intermittent short stays open through its off times (while it keeps making
         # contact), instead of clearing and re-raising with every cycle.
@@ -551,6 +566,7 @@ class RoverFdi:
         wheels = []
         for w, ws in self._wheels.items():
             v = ws.detector.verdict
+            est = ws.estimator.estimate
             values = ws.values
             wheels.append(
                 WheelSnapshot(
@@ -570,6 +586,14 @@ class RoverFdi:
                     corrupt_state=ws.corrupt.state,
                     frames=ws.frames,
                     stale_frames=ws.stale,
+                    ratio_sigma=ws.ratio_sigma,
+                    resistance_ohm=est.resistance_ohm if est.blocks else None,
+                    resistance_sigma_ohm=est.resistance_sigma_ohm if est.blocks else None,
+                    emf_constant_v_s_rad=est.emf_constant_v_s_rad if est.blocks else None,
+                    emf_sigma_v_s_rad=est.emf_sigma_v_s_rad if est.blocks else None,
+                    temperature_c=ws.temperature_c,
+                    pattern=ws.pattern,
+                    duty=ws.duty,
                 )
             )
         return RoverSnapshot(self.rover_id, self._t, tuple(wheels), self._rover_corrupt.state)

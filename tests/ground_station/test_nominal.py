@@ -153,3 +153,20 @@ def test_an_intermittent_short_is_flagged_and_sized_while_shorted(telemetry) -> 
     assert last.pattern == "intermittent" and last.model == "A"
     assert last.ratio is not None and abs(last.ratio - 0.3) <= 0.05
     assert last.duty is not None and 0.2 <= last.duty <= 0.8
+
+
+def test_the_health_snapshot_carries_the_estimate_and_delta_with_its_uncertainty(
+        telemetry) -> None:  # type: ignore[no-untyped-def]
+    from ground_station.cli_monitor import wheel_health
+
+    t, i, w, v = telemetry[1]
+    fdi = RoverFdi("r")
+    for k in range(t.size):
+        for j in range(4):
+            fdi.on_sample(float(t[k]), j + 1, float(i[k, j]), float(w[k, j]), float(v[k, j]))
+    faulty, healthy = wheel_health(fdi.snapshot().wheel(3)), wheel_health(fdi.snapshot().wheel(1))
+    assert faulty["model"] == "B" and faulty["pattern"] == "steady"
+    assert faulty["ratio_sigma"] is not None and 0 < faulty["ratio_sigma"] < 0.1
+    assert faulty["emf_constant_v_s_rad"] < TABLE_I.emf_band_v_s_rad()[0]
+    low, high = TABLE_I.emf_band_v_s_rad()
+    assert low <= healthy["emf_constant_v_s_rad"] <= high and healthy["ratio"] is None
