@@ -444,6 +444,14 @@ class RoverFdi:
         delta_b = verdict.ratio_b
         if change is None or delta_b is None:
             return None
+        # Another wheel's change in the same window would move the sum too (two shorts at
+        # once): the balance then says nothing about this wheel, and the electrical evidence
+        # decides alone.
+        for other in self._wheels.values():
+            ov = other.detector.verdict
+            if other is not faulty and ov is not None and ov.change_t_s is not None and \
+                    change - cfg.torque_before_s <= ov.change_t_s <= t_s:
+                return None
         total = 0.0
         i_faulty = 0.0
         for ws in self._wheels.values():

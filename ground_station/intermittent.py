@@ -58,8 +58,16 @@ class IntermittencyTracker:
                speed_rad_s: float, resistance_ohm: float, emf_v_s_rad: float) -> None:
         """One sample of the episode: residual and its sigma against the frozen baseline."""
         c = self.config
-        self.samples += 1
         on = residual_v < -c.on_sigma * sigma_v
+        if not on and self.shorted >= 2 and self._aa > 0.0:
+            # Not shorted, or shorted where the short cannot show (little current, a stop):
+            # a sample counts as "off" only where the short seen so far would stand out.
+            expected = -self._ea / self._aa * abs(resistance_ohm * current_a)
+            if expected < 2.0 * c.on_sigma * sigma_v:
+                return
+        elif not on and self.shorted < 2:
+            return  # before the first contacts nothing tells what "off" would look like
+        self.samples += 1
         if not on:
             self._off_z += residual_v / sigma_v if sigma_v > 0 else 0.0
         else:

@@ -87,6 +87,8 @@ CASES: list[list[ShortCircuitFault]] = [
     [ShortCircuitFault(3, FaultModel.B, 0.15)],  # present from power-on
     [ShortCircuitFault(1, FaultModel.A, 0.3)],  # present from power-on
     [ShortCircuitFault(2, FaultModel.A, 0.3, Schedule(onset_s=4.0, period_s=1.0, duty=0.5))],
+    [ShortCircuitFault(1, FaultModel.A, 0.2, Schedule(onset_s=6.0)),  # two at once
+     ShortCircuitFault(4, FaultModel.B, 0.1, Schedule(onset_s=6.0))],
 ]
 
 
@@ -170,3 +172,14 @@ def test_the_health_snapshot_carries_the_estimate_and_delta_with_its_uncertainty
     assert faulty["emf_constant_v_s_rad"] < TABLE_I.emf_band_v_s_rad()[0]
     low, high = TABLE_I.emf_band_v_s_rad()
     assert low <= healthy["emf_constant_v_s_rad"] <= high and healthy["ratio"] is None
+
+
+def test_two_shorts_at_once_are_each_reported_on_their_own_wheel(telemetry) -> None:  # type: ignore[no-untyped-def]
+    records = _shorts(telemetry[4])
+    assert {r.wheel for r in records} == {1, 4}
+    for wheel, model, ratio in ((1, "A", 0.2), (4, "B", 0.1)):
+        named = [r for r in records if r.wheel == wheel
+                 and r.state in (AlertState.CONFIRMED, AlertState.UPDATED)]
+        assert named and named[0].t <= 6.0 + 1.0
+        assert all(r.model == model and r.pattern == "steady" for r in named)
+        assert named[-1].ratio is not None and abs(named[-1].ratio - ratio) <= 0.05
