@@ -8,7 +8,8 @@ A mission is a JSON file (the bundled ones live in ``emulator/missions/``)::
      "acceptance_radius_m": 0.3,
      "cruise_speed_m_s": 0.7}
 
-``description`` is optional. Loading checks every field and raises
+``description`` is optional, and so is ``dwell_s`` (stop-and-go: seconds standing still at
+every waypoint but the last, default 0). Loading checks every field and raises
 :class:`~emulator.errors.ParameterError` naming the file and the field on anything wrong.
 """
 
@@ -27,7 +28,8 @@ from emulator.errors import ParameterError
 MISSIONS_DIR = Path(__file__).resolve().parent / "missions"
 #: Largest cruise speed accepted (m/s): the Table I motor at 12 V turns the wheel ~2 m/s.
 MAX_CRUISE_SPEED_M_S = 1.5
-_KEYS = {"name", "description", "start", "waypoints", "acceptance_radius_m", "cruise_speed_m_s"}
+_KEYS = {"name", "description", "start", "waypoints", "acceptance_radius_m", "cruise_speed_m_s",
+         "dwell_s"}
 _START_KEYS = {"x_m", "y_m", "heading_rad"}
 
 
@@ -43,6 +45,8 @@ class Mission:
     acceptance_radius_m: float
     cruise_speed_m_s: float
     description: str = ""
+    #: Stop-and-go: the rover stands still (0 V) this long at every waypoint but the last (s).
+    dwell_s: float = 0.0
 
     def __post_init__(self) -> None:
         for label, value in (("start x_m", self.start_x_m), ("start y_m", self.start_y_m),
@@ -61,6 +65,8 @@ class Mission:
             raise ParameterError(
                 f"cruise_speed_m_s must be in (0, {MAX_CRUISE_SPEED_M_S}], "
                 f"got {self.cruise_speed_m_s!r}")
+        if not math.isfinite(self.dwell_s) or self.dwell_s < 0:
+            raise ParameterError(f"dwell_s must be a finite number >= 0, got {self.dwell_s!r}")
         points = ((self.start_x_m, self.start_y_m),) + self.waypoints
         for k in range(1, len(points)):
             if math.dist(points[k - 1], points[k]) <= self.acceptance_radius_m:
@@ -87,7 +93,7 @@ def mission_from_mapping(data: Any, source: str = "mission") -> Mission:
     unknown = set(data) - _KEYS
     if unknown:
         raise ParameterError(f"{source}: unknown field(s) {', '.join(sorted(unknown))}")
-    missing = (_KEYS - {"description"}) - set(data)
+    missing = (_KEYS - {"description", "dwell_s"}) - set(data)
     if missing:
         raise ParameterError(f"{source}: missing field(s) {', '.join(sorted(missing))}")
     name = data["name"]
@@ -121,6 +127,7 @@ def mission_from_mapping(data: Any, source: str = "mission") -> Mission:
                                         f"{source}: acceptance_radius_m"),
             cruise_speed_m_s=_number(data["cruise_speed_m_s"], f"{source}: cruise_speed_m_s"),
             description=description,
+            dwell_s=_number(data.get("dwell_s", 0.0), f"{source}: dwell_s"),
         )
     except ParameterError as exc:
         if str(exc).startswith(source):
@@ -140,6 +147,8 @@ def mission_to_mapping(mission: Mission) -> dict[str, Any]:
     }
     if mission.description:
         out["description"] = mission.description
+    if mission.dwell_s:
+        out["dwell_s"] = mission.dwell_s
     return out
 
 

@@ -19,6 +19,10 @@ schedule step, a ramp, or a winding temperature that moved more than
 Python (numpy's per-call overhead dominates tiny arrays); for N > 1 as numpy arrays. Both
 kernels compute the same thing and are tested against each other.
 
+Each motor may differ from the nominal one within its manufacturing tolerance
+(:class:`MotorSpread`: multipliers on R, Ke and Kt per wheel), and a stop-and-go mission
+(``Mission.dwell_s``) stands still at each waypoint, 0 V and its PIDs reset, before it drives on.
+
 Faults can be added and cleared while running (``add_fault``, ``clear_faults``) or armed to
 strike when a rover reaches a waypoint (``arm_fault``), with their schedule counted from that
 moment. Randomness (terrain roughness) comes from the seeded generator(s) passed in: one child
@@ -114,6 +118,25 @@ class Trace:
         return int(self.t_s.shape[0])
 
 
+@dataclass(frozen=True)
+class MotorSpread:
+    """One rover's motors against the nominal ones: multipliers on R, Ke and Kt of wheels 1-4.
+
+    A healthy motor within a +-5 % tolerance has each factor in [0.95, 1.05]. The factors
+    multiply the nominal constants before faults and temperature act on them.
+    """
+
+    resistance: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    emf: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    torque: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+
+    def __post_init__(self) -> None:
+        for name in ("resistance", "emf", "torque"):
+            values = getattr(self, name)
+            if len(values) != 4 or not all(math.isfinite(v) and v > 0 for v in values):
+                raise ParameterError(f"MotorSpread.{name} needs 4 positive finite factors")
+
+
 def next_change_s(schedule: Schedule, t_s: float) -> float:
     """Earliest time at or after ``t_s`` at which ``schedule.severity`` may differ from now.
 
@@ -199,13 +222,14 @@ class BatchRoverSim:
         n_rovers: int | None = None,
         dt_s: float = 1e-3,
         kernel: Kernel = Kernel.AUTO,
+        spread: MotorSpread | Sequence[MotorSpread] | None = None,
     ) -> None:
         self.params = params if params is not None else RoverParams()
         self.controller = controller if controller is not None else ControllerParams()
         if not isinstance(self.params, RoverParams):
             raise ParameterError("params must be a RoverParams")
         n = n_rovers
-        for value in (missions, faults, environment, rng):
+        for value in (missions, faults, environment, rng, spread):
             if isinstance(value, (list, tuple)):
                 if n is not None and len(value) != n:
                     raise ParameterError(
@@ -258,6 +282,14 @@ class BatchRoverSim:
             for f in (f for row in self._faults for f in row):
                 if not isinstance(f, (ShortCircuitFault, FrictionFault, SensorFault)):
                     raise ParameterError(f"not a fault: {f!r}")
+        s_list = _as_list(spread, n, "spread")
+        if s_list is None:
+            s_list = [spread if spread is not None else MotorSpread()] * n
+        if not all(isinstance(s, MotorSpread) for s in s_list):
+            raise ParameterError("spread must be MotorSpread values")
+        self._spread_r = np.array([s.resistance for s in s_list])  # type: ignore[union-attr]
+        self._spread_ke = np.array([s.emf for s in s_list])  # type: ignore[union-attr]
+        self._spread_kt = np.array([s.torque for s in s_list])  # type: ignore[union-attr]
         self._loads: list[list[LoadDisturbance]] = [list(e.loads) for e in self._envs]
         self._armed: list[list[tuple[int, Fault]]] = [[] for _ in range(n)]
         if rng is None:
@@ -339,6 +371,8 @@ class BatchRoverSim:
         self._cruise = np.array([m.cruise_speed_m_s for m in self._missions])
         self._wp_index = np.zeros(n, dtype=np.int64)
         self._complete = np.zeros(n, dtype=bool)
+        self._dwell = np.array([m.dwell_s for m in self._missions])
+        self._hold_until = np.full(n, -math.inf)  # stop-and-go: standing still until then
         pid_shape: tuple[int, ...] = () if self._scalar else (n,)
         self._surge_pid = PID(self.controller.surge, pid_shape)
         self._heading_pid = PID(self.controller.heading, pid_shape)
@@ -566,12 +600,13 @@ class BatchRoverSim:
             return
         mp = self.params.motor
         idx = np.nonzero(self._dirty)
-        r_eff = (mp.resistance_ohm * self._rs[idx]
+        r_eff = (mp.resistance_ohm * self._spread_r[idx] * self._rs[idx]
                  * resistance_factor(self._temp[idx], self.params.thermal))
         k_eff = self._ks[idx]
         phi, gamma = discretize(
-            r_eff, mp.inductance_h * self._ls[idx], mp.torque_constant_nm_a * k_eff,
-            mp.emf_constant_v_s_rad * k_eff, mp.viscous_friction_nm_s_rad + self._extra_b[idx],
+            r_eff, mp.inductance_h * self._ls[idx],
+            mp.torque_constant_nm_a * self._spread_kt[idx] * k_eff,
+            mp.emf_constant_v_s_rad * self._spread_ke[idx] * k_eff, mp.viscous_friction_nm_s_rad + self._extra_b[idx],
             mp.inertia_kg_m2, self.dt_s)
         c = self._coef
         c[0][idx], c[1][idx] = phi[:, 0, 0], phi[:, 0, 1]
@@ -605,7 +640,7 @@ class BatchRoverSim:
         p = self.params
         if self._heat_steps >= self._thermal_every:
             # Winding temperature from the mean I^2 R since the last update.
-            r_eff = (p.motor.resistance_ohm * self._rs
+            r_eff = (p.motor.resistance_ohm * self._spread_r * self._rs
                      * resistance_factor(self._temp, p.thermal))
             heat_w = self._heat_acc * (r_eff / self._heat_steps)
             self._temp = step_temperature(self._temp, self._ambient, heat_w,
@@ -649,8 +684,13 @@ class BatchRoverSim:
                 self._complete = self._complete | done
                 self._surge_pid.reset(done)
                 self._heading_pid.reset(done)
+            stop = reached & ~self._complete & (self._dwell > 0)
+            if stop.any():
+                self._hold_until = np.where(stop, self.t_s + self._dwell, self._hold_until)
+                self._surge_pid.reset(stop)
+                self._heading_pid.reset(stop)
             self._fire_armed()
-        active = ~self._complete
+        active = ~self._complete & (self.t_s >= self._hold_until - 1e-9)
         j = np.minimum(self._wp_index, self._n_wp - 1)
         tx, ty = self._path_x[rows, j + 1], self._path_y[rows, j + 1]
         psi_d, _, dist = line_of_sight(x, y, self._path_x[rows, j], self._path_y[rows, j],
@@ -694,8 +734,12 @@ class BatchRoverSim:
                 self._complete[0] = True
                 self._surge_pid.reset()
                 self._heading_pid.reset()
+            elif self._dwell[0] > 0:
+                self._hold_until[0] = self.t_s + float(self._dwell[0])
+                self._surge_pid.reset()
+                self._heading_pid.reset()
             self._fire_armed()
-        active = not complete
+        active = not complete and self.t_s >= float(self._hold_until[0]) - 1e-9
         j = min(wp, n_wp - 1)
         (fx, fy), (tx, ty) = path[j], path[j + 1]
         alpha = math.atan2(ty - fy, tx - fx)
