@@ -1,113 +1,84 @@
-"""The evaluation campaign's runs: what each one drives through, and how one batch is simulated.
+"""The evaluation campaign's runs: what each one drives through, drawn from one seed.
 
 A run is a :class:`RunSpec` (frozen data): mission, terrain and weather
-(:class:`~emulator.rover.Environment`), sensor noise, link nuisances (:class:`LinkNuisance`),
-the injected short (or none) and the duration. :func:`campaign_specs` draws every run of a
-campaign from one integer seed; each run owns a ``numpy.random.SeedSequence`` keyed by what it
-is (kind, model, ratio, shape, repetition or nuisance profile, repetition), so a run's result
-does not depend on how many runs there are, on the worker count or on the order in which
-chunks finish.
+(:class:`~emulator.rover.Environment`), the motors' manufacturing spread, sensor noise, the
+telemetry rate, link nuisances (:class:`~rover_hil.wire.LinkNuisance`), when the monitor starts
+listening, the injected shorts (or none) and the duration. :func:`campaign_specs` draws every
+run of a campaign from one integer seed; each run owns a ``numpy.random.SeedSequence`` keyed by
+what it is (family, model, ratio or rate, variant, repetition, or nuisance profile and
+repetition), so a run's result does not depend on how many runs there are, on the worker count,
+on the executor or on the order in which chunks finish.
 
-:func:`simulate_chunk` runs a fixed group of specs on one
-:class:`~emulator.sim.BatchRoverSim` (closed loop: guidance, PIDs, body, four motors, heating,
-1 kHz physics), takes every 10th step (100 Hz telemetry per wheel), adds sensor noise
-(:func:`emulator.sensors.measure`), quantises to the CAN frame's steps, applies the link
-nuisances and feeds each rover's four streams in arrival order to a fresh
-:class:`~ground_station.fdi.RoverFdi`. The same quantised streams, on the regular 100 Hz grid
-with lost samples held, go through the paper's filter
-(:func:`ground_station.baseline.batch_residuals`). It returns raw, JSON-ready per-run results;
-:mod:`rover_hil.scoring` and :mod:`rover_hil.evaluate` turn them into numbers.
+Families (:class:`~rover_hil.results.Family`; scored by :mod:`rover_hil.scoring`):
+
+* **abrupt / ramped**: Models A and B at eight deltas, onset 8-15 s, random wheel;
+* **power-on**: A and B at 10, 20, 30 % present from t = 0;
+* **growing**: A and B growing at 0.05-2 %/s from 0 up to 30 %;
+* **intermittent**: A and B at 20 and 30 %, contact 0.2-1 s every 0.5-2 s;
+* **two faults**: two wheels with their own model and delta, together or 2-6 s apart;
+* **late start**: a 20 % short already present when the monitor starts, mid-drive;
+* **healthy** profiles: terrain, turns, thermal, noise, link, mixed (as before), plus motor
+  tolerance (+-5 % R, Ke, Kt per motor), strong heating (+40 K), stop-and-go, 50 Hz
+  telemetry, and staggered monitor starts (random, mid-turn, at standstill).
+
+Running the specs is :mod:`rover_hil.runner`'s job.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from enum import Enum
-from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 
 from emulator.faults import FaultModel, Schedule, ShortCircuitFault
 from emulator.mission import Mission, builtin_mission
 from emulator.rover import ConstantGrade, Environment, GradeBand, GradeField, LoadDisturbance
-from emulator.sensors import SensorNoise, measure
-from emulator.sim import BatchRoverSim
-from ground_station.baseline import BaselineConfig, batch_residuals
-from ground_station.fdi import RoverFdi
-from protocols.alerts import AlertRecord
-from protocols.telemetry import CURRENT_A_PER_BIT, SPEED_RAD_S_PER_BIT, VOLTAGE_V_PER_BIT
-from rover_hil.scoring import Silence, first_in_bins, time_bins
+from emulator.sensors import SensorNoise
+from emulator.sim import MotorSpread
+from protocols.motor import TABLE_I
+from rover_hil.results import (
+    Family,
+    FaultTruth,
+    MonitorStart,
+    RunConditions,
+    RunKind,
+    Silence,
+)
+from rover_hil.wire import LinkNuisance, quantise, quantise_telemetry  # noqa: F401 (re-export)
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
-
-#: Telemetry period per wheel (s): every 10th physics step at dt = 1 ms.
+#: Physics step (s) and the default telemetry period per wheel (every 10th step: 100 Hz).
+DT_S = 1e-3
 TELEMETRY_PERIOD_S = 0.01
-RECORD_EVERY = 10
-#: The fault ratios of the campaign (shorted fraction delta).
+#: The fault ratios of the abrupt / ramped cells (shorted fraction delta).
 RATIOS = (0.02, 0.05, 0.10, 0.20, 0.30, 0.50, 0.70, 0.90)
-#: Healthy-driving nuisance profiles (one chunk of runs each).
-PROFILES = ("terrain", "turns", "thermal", "noise", "link", "mixed")
-#: Telemetry samples per ``BatchRoverSim.run`` call inside a chunk (bounds the trace memory).
-SEGMENT_SAMPLES = 5000
-#: A frame delayed this long arrives behind the FDI's ``max_late_s`` and must be dropped.
-STALE_DELAY_S = 0.25
-#: The paper's filter is scored from this time on (start-up from rest, filter initialisation).
-BASELINE_WARMUP_S = 2.0
-#: The baseline raises at most one alarm per wheel per bin of this length (s); for fault runs a
-#: bin boundary falls on the onset.
-BASELINE_BIN_S = 1.0
-#: Baseline alarms are ignored on a silent wheel until this long after the silence.
-BASELINE_SILENCE_GUARD_S = 0.5
-#: Thresholds of the baseline sweep (rad/s), log-spaced, plus the default 0.25.
-BASELINE_SWEEP_RAD_S = tuple(sorted({round(float(x), 4) for x in np.geomspace(0.02, 8.0, 33)}
-                                    | {BaselineConfig().threshold_rad_s}))
+#: Healthy-driving nuisance profiles. The first six are the original campaign's.
+PROFILES = ("terrain", "turns", "thermal", "noise", "link", "mixed",
+            "tolerance", "heating", "stop_and_go", "rate_50hz", "late_start")
 #: Torque of the "+-26 % load" steps: 26 % of the paper's 0.05 N m nominal load.
 LOAD_STEP_NM = 0.013
-#: The int16 range of the MotorTelemetry signals.
-_RAW_MIN, _RAW_MAX = -32768, 32767
-
-
-class RunKind(Enum):
-    FAULT = "fault"
-    HEALTHY = "healthy"
+#: Growing shorts must be confirmed by the time delta reaches this (Model A / Model B).
+GROWING_CONFIRM_BY = {"A": 0.10, "B": 0.05}
+#: Power-on and late-start shorts must be confirmed this long after the first motion (s).
+EARLY_CONFIRM_S = 5.0
 
 
 class FaultShape(Enum):
-    """How the short appears: at once, or growing linearly over ``CampaignConfig.ramp_s``."""
+    """How an abrupt-family short appears: at once, or growing linearly over ``ramp_s``."""
 
     ABRUPT = "abrupt"
     RAMPED = "ramped"
 
 
 @dataclass(frozen=True)
-class LinkNuisance:
-    """What the link does to the frames of one run (fractions per frame, seconds).
-
-    ``drop_fraction``: frames lost at random; ``duplicate_fraction``: frames delivered twice
-    (half of them as an exact copy, half re-sent 1-5 ms later with a new timestamp);
-    ``jitter_s``: timestamps late by a uniform 0..jitter_s; ``late_fraction``: frames that
-    arrive 1-3 periods after later frames (out of order, timestamp kept); ``stale_fraction``:
-    frames that arrive ``STALE_DELAY_S`` late (the FDI must drop them); ``silences``: a wheel
-    sending nothing for a while.
-    """
-
-    drop_fraction: float = 0.0
-    duplicate_fraction: float = 0.0
-    jitter_s: float = 0.0
-    late_fraction: float = 0.0
-    stale_fraction: float = 0.0
-    silences: tuple[Silence, ...] = ()
-
-
-@dataclass(frozen=True)
 class RunSpec:
-    """One run of the campaign. ``seed_key`` identifies its random streams (see module doc)."""
+    """One run of the campaign. ``seed_key`` identifies its random streams (module doc)."""
 
     kind: RunKind
+    family: Family
+    cell: str
     profile: str
     seed_entropy: int
     seed_key: tuple[int, ...]
@@ -117,57 +88,73 @@ class RunSpec:
     noise_scale: float
     link: LinkNuisance
     duration_s: float
-    fault: ShortCircuitFault | None = None
-    shape: FaultShape | None = None
+    faults: tuple[ShortCircuitFault, ...] = ()
+    spread: MotorSpread = MotorSpread()
+    telemetry_period_s: float = TELEMETRY_PERIOD_S
+    start: MonitorStart = MonitorStart.AT_ZERO
+    start_window_s: tuple[float, float] = (0.0, 0.0)
+    #: GROWING only: how fast delta grows (per second).
+    growing_rate_per_s: float = 0.0
 
     @property
     def run_id(self) -> str:
-        return f"{self.kind.value}-" + "-".join(str(k) for k in self.seed_key[1:])
+        return f"{self.family.value}-" + "-".join(str(k) for k in self.seed_key[1:])
+
+    @property
+    def record_every(self) -> int:
+        return int(round(self.telemetry_period_s / DT_S))
 
     def generators(self) -> tuple[np.random.Generator, np.random.Generator,
-                                  np.random.Generator]:
-        """The run's (simulation, sensor noise, link) generators."""
+                                  np.random.Generator, np.random.Generator]:
+        """The run's (simulation, sensor noise, link, monitor start) generators."""
         ss = np.random.SeedSequence(self.seed_entropy, spawn_key=self.seed_key)
-        _, sim, noise, link = ss.spawn(4)
+        _, sim, noise, link, start = ss.spawn(5)
         return (np.random.default_rng(sim), np.random.default_rng(noise),
-                np.random.default_rng(link))
+                np.random.default_rng(link), np.random.default_rng(start))
 
-    def describe(self) -> dict[str, Any]:
-        """The run's conditions as plain JSON values."""
+    def truths(self, first_motion_s: float, monitor_start_s: float) -> tuple[FaultTruth, ...]:
+        """The injected shorts as the scorer sees them, once the run's first motion and the
+        monitor's start are known."""
+        out = []
+        for f in self.faults:
+            s = f.schedule
+            ref = max(s.onset_s, monitor_start_s)
+            deadline: float | None = None
+            checkpoints: tuple[float, ...] = ()
+            if self.family in (Family.POWER_ON, Family.LATE_START):
+                ref = max(ref, first_motion_s)
+                deadline = ref + EARLY_CONFIRM_S
+            elif self.family is Family.GROWING and self.growing_rate_per_s > 0:
+                by = GROWING_CONFIRM_BY[f.model.value]
+                deadline = s.onset_s + by / self.growing_rate_per_s
+                marks = np.arange(by, f.ratio + 1e-9, 0.05)
+                checkpoints = tuple(round(s.onset_s + float(d) / self.growing_rate_per_s, 4)
+                                    for d in marks)
+            out.append(FaultTruth(f.wheel, f.model.value, f.ratio, s.onset_s, s.ramp_s,
+                                  self.duration_s, s.period_s, s.duty, ref, deadline,
+                                  checkpoints))
+        return tuple(out)
+
+    def conditions(self, first_motion_s: float = 0.0,
+                   monitor_start_s: float = 0.0) -> RunConditions:
+        """The run's conditions as a typed, JSON-ready value."""
         env = self.environment
-        grade: dict[str, Any] | None = None
+        grade = None
         if isinstance(env.grade, GradeBand):
-            grade = {"x_start_m": env.grade.x_start_m, "x_end_m": env.grade.x_end_m,
-                     "dz_dx": env.grade.dz_dx}
-        out: dict[str, Any] = {
-            "id": self.run_id,
-            "kind": self.kind.value,
-            "profile": self.profile,
-            "mission": self.mission.name,
-            "cruise_speed_m_s": self.mission.cruise_speed_m_s,
-            "ambient_c": env.ambient_c,
-            "roughness_nm": env.roughness_nm,
-            "grade": grade,
-            "loads": [{"wheel": d.wheel, "torque_nm": d.torque_nm, "resistive": d.resistive,
-                       "onset_s": d.schedule.onset_s, "ramp_s": d.schedule.ramp_s,
-                       "end_s": d.schedule.end_s} for d in env.loads],
-            "noise_scale": self.noise_scale,
-            "link": {"drop_fraction": self.link.drop_fraction,
-                     "duplicate_fraction": self.link.duplicate_fraction,
-                     "jitter_s": self.link.jitter_s,
-                     "late_fraction": self.link.late_fraction,
-                     "stale_fraction": self.link.stale_fraction,
-                     "silences": [[s.wheel, s.start_s, s.duration_s]
-                                  for s in self.link.silences]},
-            "duration_s": self.duration_s,
-            "fault": None,
-        }
-        if self.fault is not None:
-            out["fault"] = {"wheel": self.fault.wheel, "model": self.fault.model.value,
-                            "ratio": self.fault.ratio, "onset_s": self.fault.schedule.onset_s,
-                            "ramp_s": self.fault.schedule.ramp_s,
-                            "shape": None if self.shape is None else self.shape.value}
-        return out
+            grade = (env.grade.x_start_m, env.grade.x_end_m, env.grade.dz_dx)
+        link = self.link
+        return RunConditions(
+            id=self.run_id, kind=self.kind, family=self.family, cell=self.cell,
+            profile=self.profile, mission=self.mission.name,
+            cruise_speed_m_s=self.mission.cruise_speed_m_s, dwell_s=self.mission.dwell_s,
+            ambient_c=env.ambient_c, roughness_nm=env.roughness_nm, grade=grade,
+            loads=len(env.loads), noise_scale=self.noise_scale,
+            telemetry_period_s=self.telemetry_period_s, drop_fraction=link.drop_fraction,
+            duplicate_fraction=link.duplicate_fraction, jitter_s=link.jitter_s,
+            late_fraction=link.late_fraction, stale_fraction=link.stale_fraction,
+            silences=link.silences, spread_resistance=self.spread.resistance,
+            spread_emf=self.spread.emf, spread_torque=self.spread.torque, start=self.start,
+            duration_s=self.duration_s, faults=self.truths(first_motion_s, monitor_start_s))
 
 
 @dataclass(frozen=True)
@@ -186,9 +173,35 @@ class CampaignConfig:
     onset_range_s: tuple[float, float] = (8.0, 15.0)
     post_onset_s: float = 5.0
     ramp_s: float = 2.0
+    # -- power-on shorts
+    power_on_ratios: tuple[float, ...] = (0.10, 0.20, 0.30)
+    power_on_runs: int = 10
+    power_on_duration_s: float = 8.0
+    # -- growing shorts (rates in delta per second: 0.0005 = 0.05 %/s)
+    growing_rates_per_s: tuple[float, ...] = (0.0005, 0.001, 0.005, 0.01, 0.02)
+    growing_final: float = 0.30
+    growing_runs: int = 4
+    growing_onset_range_s: tuple[float, float] = (5.0, 10.0)
+    # -- intermittent shorts
+    intermittent_ratios: tuple[float, ...] = (0.20, 0.30)
+    intermittent_runs: int = 10
+    intermittent_post_onset_s: float = 10.0
+    # -- two faulted wheels: "together" and "staggered"
+    two_fault_modes: tuple[str, ...] = ("together", "staggered")
+    two_fault_runs: int = 10
+    # -- a short present when the monitor starts
+    late_start_ratio: float = 0.20
+    late_start_runs: int = 10
+    # -- healthy driving
     profiles: tuple[str, ...] = PROFILES
     healthy_runs_per_profile: int = 32
     healthy_duration_s: float = 200.0
+    #: Strong heating runs: fewer and longer (the winding needs minutes to heat 40 K).
+    heating_runs: int = 6
+    heating_duration_s: float = 240.0
+    #: Staggered monitor starts (healthy), each drawn at random, mid-turn or at standstill.
+    staggered_starts: int = 20
+    staggered_duration_s: float = 120.0
     fault_chunk: int = 32
     healthy_chunk: int = 32
 
@@ -198,8 +211,13 @@ class CampaignConfig:
 
     @classmethod
     def quick(cls, seed: int = 0) -> CampaignConfig:
-        return cls(seed=seed, runs_per_cell=2, target_runs=2, healthy_runs_per_profile=2,
-                   healthy_duration_s=20.0)
+        """A few runs of every family (CI): 1-2 per cell, healthy runs of 20 s."""
+        return cls(seed=seed, ratios=(0.05, 0.10, 0.30), runs_per_cell=1, target_runs=2,
+                   power_on_ratios=(0.20,), power_on_runs=1, growing_rates_per_s=(0.02,),
+                   growing_runs=1, intermittent_ratios=(0.30,), intermittent_runs=1,
+                   intermittent_post_onset_s=6.0, two_fault_runs=1, late_start_runs=1,
+                   healthy_runs_per_profile=1, healthy_duration_s=20.0, heating_runs=1,
+                   heating_duration_s=20.0, staggered_starts=2, staggered_duration_s=30.0)
 
     def runs_for(self, model: str, ratio: float, shape: FaultShape) -> int:
         for m, r, s in self.target_cells:
@@ -207,9 +225,23 @@ class CampaignConfig:
                 return max(self.target_runs, self.runs_per_cell)
         return self.runs_per_cell
 
+    def healthy_runs(self, profile: str) -> int:
+        if profile == "heating":
+            return self.heating_runs
+        if profile == "late_start":
+            return self.staggered_starts
+        return self.healthy_runs_per_profile
+
+    def healthy_duration(self, profile: str) -> float:
+        if profile == "heating":
+            return self.heating_duration_s
+        if profile == "late_start":
+            return self.staggered_duration_s
+        return self.healthy_duration_s
+
     @property
     def healthy_hours(self) -> float:
-        return len(self.profiles) * self.healthy_runs_per_profile * self.healthy_duration_s / 3600
+        return sum(self.healthy_runs(p) * self.healthy_duration(p) for p in self.profiles) / 3600
 
 
 # ------------------------------------------------------------------------------ missions
@@ -323,41 +355,138 @@ def _noise(scale: float) -> SensorNoise:
     return SensorNoise(d.current_a * scale, d.speed_rad_s * scale, d.voltage_v * scale)
 
 
+def _spread(rng: np.random.Generator, tolerance: float) -> MotorSpread:
+    """R, Ke and Kt of each motor drawn uniformly within +-``tolerance``."""
+    f = rng.uniform(1.0 - tolerance, 1.0 + tolerance, (3, 4))
+    return MotorSpread(*(tuple(float(x) for x in row) for row in f))  # type: ignore[arg-type]
+
+
 def _draw_rng(seed: int, key: tuple[int, ...]) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key).spawn(4)[0])
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key).spawn(5)[0])
 
 
-def fault_spec(cfg: CampaignConfig, model: str, ratio: float, shape: FaultShape,
-               rep: int) -> RunSpec:
-    """One fault run: random wheel and onset, varied mission, speed, terrain and ambient;
-    default sensor noise; 1 % lost frames and up to 2 ms timestamp jitter."""
-    key = (0, 0 if model == "A" else 1, int(round(ratio * 1000)),
-           0 if shape is FaultShape.ABRUPT else 1, rep)
-    rng = _draw_rng(cfg.seed, key)
-    onset = round(float(rng.uniform(*cfg.onset_range_s)), 3)
-    duration = round(onset + cfg.post_onset_s, 2)
+def _fault_run(cfg: CampaignConfig, key: tuple[int, ...], family: Family, cell: str,
+               duration_s: float, faults: Sequence[ShortCircuitFault],
+               rng: np.random.Generator, **extra: object) -> RunSpec:
+    """A fault run's common conditions: varied mission, speed, terrain and ambient; default
+    sensor noise; 1 % lost frames and up to 2 ms jitter."""
     speed = float(rng.uniform(0.4, 0.9))
-    mission = campaign_mission(MISSION_NAMES[int(rng.integers(len(MISSION_NAMES)))], duration,
-                               speed)
+    mission = campaign_mission(MISSION_NAMES[int(rng.integers(len(MISSION_NAMES)))],
+                               duration_s, speed)
     grade: GradeField = ConstantGrade()
     if rng.random() < 0.3:
         grade = _grade_band(rng, mission, 0.03, 0.10)
     env = Environment(ambient_c=float(rng.uniform(0.0, 40.0)), grade=grade,
                       roughness_nm=float(rng.uniform(0.0, 0.008)))
+    link = LinkNuisance(drop_fraction=0.01, jitter_s=float(rng.uniform(0.0, 0.002)))
+    return RunSpec(RunKind.FAULT, family, cell, "fault", cfg.seed, key, mission, env,
+                   SensorNoise(), 1.0, link, duration_s, tuple(faults),
+                   **extra)  # type: ignore[arg-type]
+
+
+def _model_index(model: str) -> int:
+    return 0 if model == "A" else 1
+
+
+def fault_spec(cfg: CampaignConfig, model: str, ratio: float, shape: FaultShape,
+               rep: int) -> RunSpec:
+    """One abrupt or ramped run: random wheel, onset in ``onset_range_s``."""
+    key = (0, _model_index(model), int(round(ratio * 1000)),
+           0 if shape is FaultShape.ABRUPT else 1, rep)
+    rng = _draw_rng(cfg.seed, key)
+    onset = round(float(rng.uniform(*cfg.onset_range_s)), 3)
+    duration = round(onset + cfg.post_onset_s, 2)
     wheel = int(rng.integers(1, 5))
     ramp = cfg.ramp_s if shape is FaultShape.RAMPED else 0.0
     fault = ShortCircuitFault(wheel, FaultModel(model), ratio, Schedule(onset_s=onset,
                                                                          ramp_s=ramp))
-    link = LinkNuisance(drop_fraction=0.01, jitter_s=float(rng.uniform(0.0, 0.002)))
-    return RunSpec(RunKind.FAULT, "fault", cfg.seed, key, mission, env, SensorNoise(), 1.0,
-                   link, duration, fault, shape)
+    family = Family.ABRUPT if shape is FaultShape.ABRUPT else Family.RAMPED
+    return _fault_run(cfg, key, family, f"{model} {ratio:.0%} {shape.value}", duration,
+                      [fault], rng)
+
+
+def power_on_spec(cfg: CampaignConfig, model: str, ratio: float, rep: int) -> RunSpec:
+    """A short present from t = 0 (the monitor never sees the healthy motor)."""
+    key = (2, 0, _model_index(model), int(round(ratio * 1000)), rep)
+    rng = _draw_rng(cfg.seed, key)
+    wheel = int(rng.integers(1, 5))
+    fault = ShortCircuitFault(wheel, FaultModel(model), ratio, Schedule(onset_s=0.0))
+    return _fault_run(cfg, key, Family.POWER_ON, f"power-on {model} {ratio:.0%}",
+                      cfg.power_on_duration_s, [fault], rng)
+
+
+def growing_spec(cfg: CampaignConfig, model: str, rate_per_s: float, rep: int) -> RunSpec:
+    """A short growing from 0 at ``rate_per_s`` (delta per second) up to ``growing_final``."""
+    key = (2, 1, _model_index(model), int(round(rate_per_s * 1e5)), rep)
+    rng = _draw_rng(cfg.seed, key)
+    onset = round(float(rng.uniform(*cfg.growing_onset_range_s)), 3)
+    ramp = cfg.growing_final / rate_per_s
+    wheel = int(rng.integers(1, 5))
+    fault = ShortCircuitFault(wheel, FaultModel(model), cfg.growing_final,
+                              Schedule(onset_s=onset, ramp_s=ramp))
+    return _fault_run(cfg, key, Family.GROWING, f"growing {model} {rate_per_s * 100:g} %/s",
+                      round(onset + ramp + 1.0, 2), [fault], rng,
+                      growing_rate_per_s=rate_per_s)
+
+
+def intermittent_spec(cfg: CampaignConfig, model: str, ratio: float, rep: int) -> RunSpec:
+    """A short that makes contact for 0.2-1 s every 0.5-2 s."""
+    key = (2, 2, _model_index(model), int(round(ratio * 1000)), rep)
+    rng = _draw_rng(cfg.seed, key)
+    onset = round(float(rng.uniform(*cfg.onset_range_s)), 3)
+    period = round(float(rng.uniform(0.5, 2.0)), 3)
+    contact = round(float(rng.uniform(0.2, min(1.0, 0.8 * period))), 3)
+    wheel = int(rng.integers(1, 5))
+    fault = ShortCircuitFault(wheel, FaultModel(model), ratio,
+                              Schedule(onset_s=onset, period_s=period, duty=contact / period))
+    return _fault_run(cfg, key, Family.INTERMITTENT, f"intermittent {model} {ratio:.0%}",
+                      round(onset + cfg.intermittent_post_onset_s, 2), [fault], rng)
+
+
+def two_fault_spec(cfg: CampaignConfig, mode: str, rep: int) -> RunSpec:
+    """Two wheels, each with its own model (A or B) and delta (10-30 %); at the same onset
+    (``together``) or the second 2-6 s after the first (``staggered``)."""
+    key = (2, 3, cfg.two_fault_modes.index(mode) if mode in cfg.two_fault_modes else 9, rep)
+    rng = _draw_rng(cfg.seed, key)
+    onset = round(float(rng.uniform(*cfg.onset_range_s)), 3)
+    wheels = rng.choice(4, size=2, replace=False) + 1
+    later = 0.0 if mode == "together" else round(float(rng.uniform(2.0, 6.0)), 3)
+    faults = []
+    for n, w in enumerate(wheels):
+        model = FaultModel("A" if rng.random() < 0.5 else "B")
+        ratio = float(rng.choice([0.10, 0.20, 0.30]))
+        faults.append(ShortCircuitFault(int(w), model, ratio,
+                                        Schedule(onset_s=onset + (later if n else 0.0))))
+    return _fault_run(cfg, key, Family.TWO_FAULTS, f"two wheels {mode}",
+                      round(onset + later + cfg.post_onset_s, 2), faults, rng)
+
+
+_STARTS = (MonitorStart.RANDOM, MonitorStart.MID_TURN, MonitorStart.STANDSTILL)
+
+
+def late_start_spec(cfg: CampaignConfig, model: str, rep: int) -> RunSpec:
+    """A short already present when the monitor starts listening, 3-20 s after its onset (at a
+    random moment, mid-turn or at standstill of a stop-and-go drive)."""
+    key = (2, 4, _model_index(model), rep)
+    rng = _draw_rng(cfg.seed, key)
+    onset = round(float(rng.uniform(2.0, 6.0)), 3)
+    wheel = int(rng.integers(1, 5))
+    fault = ShortCircuitFault(wheel, FaultModel(model), cfg.late_start_ratio,
+                              Schedule(onset_s=onset))
+    start = _STARTS[rep % len(_STARTS)]
+    window = (onset + 3.0, onset + 20.0)
+    spec = _fault_run(cfg, key, Family.LATE_START,
+                      f"late start {model} {cfg.late_start_ratio:.0%}",
+                      round(window[1] + 8.0, 2), [fault], rng, start=start,
+                      start_window_s=window)
+    return replace(spec, mission=replace(spec.mission, dwell_s=3.0))
 
 
 def healthy_spec(cfg: CampaignConfig, profile: str, rep: int) -> RunSpec:
     """One healthy run of a nuisance profile (see the evaluation report for each profile)."""
     key = (1, PROFILES.index(profile), rep)
     rng = _draw_rng(cfg.seed, key)
-    dur = cfg.healthy_duration_s
+    dur = cfg.healthy_duration(profile)
     name = MISSION_NAMES[int(rng.integers(len(MISSION_NAMES)))]
     speed = float(rng.uniform(0.4, 0.9))
     ambient = 25.0
@@ -366,10 +495,24 @@ def healthy_spec(cfg: CampaignConfig, profile: str, rep: int) -> RunSpec:
     loads: list[LoadDisturbance] = []
     noise_scale = 1.0
     link = LinkNuisance()
-    if profile == "turns":
+    spread = MotorSpread()
+    period = TELEMETRY_PERIOD_S
+    start = MonitorStart.AT_ZERO
+    window = (0.0, 0.0)
+    dwell = 0.0
+    if profile in ("turns", "late_start"):
         name = ("square", "zigzag", "patrol")[int(rng.integers(3))]
         speed = float(rng.uniform(0.3, 1.2))
-    mission = campaign_mission(name, dur, speed)
+    if profile == "tolerance":
+        spread = _spread(rng, TABLE_I.tolerance_rel)
+    if profile in ("stop_and_go", "late_start"):
+        dwell = float(rng.uniform(1.0, 5.0))
+    if profile == "rate_50hz":
+        period = 0.02
+    if profile == "late_start":
+        start = _STARTS[rep % len(_STARTS)]
+        window = (5.0, max(5.0, dur - 20.0))
+    mission = replace(campaign_mission(name, dur, speed), dwell_s=dwell)
     if profile in ("terrain", "mixed"):
         roughness = float(rng.uniform(0.002, 0.01))
         if profile == "terrain" or rng.random() < 0.5:
@@ -389,284 +532,53 @@ def healthy_spec(cfg: CampaignConfig, profile: str, rep: int) -> RunSpec:
             torque = float(rng.uniform(0.03, 0.07))
             loads += [LoadDisturbance(w, torque, Schedule(onset_s=1.0, ramp_s=2.0,
                                                           end_s=until)) for w in (1, 2, 3, 4)]
+    if profile == "heating":
+        # Bogged down: 0.32-0.36 N m of drag on every wheel (about 1.3 A) heats the windings
+        # by about 40 K in 200 s, then the drag ends and they cool (R falls, like a short).
+        until = 0.83 * dur
+        torque = float(rng.uniform(0.32, 0.36))
+        loads += [LoadDisturbance(w, torque, Schedule(onset_s=1.0, ramp_s=5.0, end_s=until),
+                                  resistive=True) for w in (1, 2, 3, 4)]
     if profile in ("noise", "mixed"):
         noise_scale = float(rng.uniform(0.5, 3.0))
     if profile in ("link", "mixed"):
         link = _link(rng, dur, strong=profile == "link")
     env = Environment(ambient_c=ambient, grade=grade, roughness_nm=roughness,
                       loads=tuple(loads))
-    return RunSpec(RunKind.HEALTHY, profile, cfg.seed, key, mission, env, _noise(noise_scale),
-                   noise_scale, link, dur)
+    return RunSpec(RunKind.HEALTHY, Family.HEALTHY, profile, profile, cfg.seed, key, mission,
+                   env, _noise(noise_scale), noise_scale, link, dur, spread=spread,
+                   telemetry_period_s=period, start=start, start_window_s=window)
 
 
 def campaign_specs(cfg: CampaignConfig) -> tuple[list[RunSpec], list[RunSpec]]:
-    """All fault runs (cell by cell) and all healthy runs (profile by profile)."""
+    """All fault runs (family by family, cell by cell) and all healthy runs (by profile)."""
     faults = [fault_spec(cfg, model, ratio, shape, rep)
               for model in cfg.models for ratio in cfg.ratios for shape in cfg.shapes
               for rep in range(cfg.runs_for(model, ratio, shape))]
+    faults += [power_on_spec(cfg, m, r, rep) for m in cfg.models for r in cfg.power_on_ratios
+               for rep in range(cfg.power_on_runs)]
+    faults += [growing_spec(cfg, m, rate, rep) for m in cfg.models
+               for rate in cfg.growing_rates_per_s for rep in range(cfg.growing_runs)]
+    faults += [intermittent_spec(cfg, m, r, rep) for m in cfg.models
+               for r in cfg.intermittent_ratios for rep in range(cfg.intermittent_runs)]
+    faults += [two_fault_spec(cfg, mode, rep) for mode in cfg.two_fault_modes
+               for rep in range(cfg.two_fault_runs)]
+    faults += [late_start_spec(cfg, m, rep) for m in cfg.models
+               for rep in range(cfg.late_start_runs)]
     healthy = [healthy_spec(cfg, profile, rep) for profile in cfg.profiles
-               for rep in range(cfg.healthy_runs_per_profile)]
+               for rep in range(cfg.healthy_runs(profile))]
     return faults, healthy
 
 
 def chunked(specs: Sequence[RunSpec], size: int) -> list[list[RunSpec]]:
-    """Consecutive groups of ``size`` specs (a fixed grouping: results do not depend on the
-    number of workers)."""
-    return [list(specs[k:k + size]) for k in range(0, len(specs), max(1, size))]
-
-
-# -------------------------------------------------------------------------- the wire
-
-def quantise(values: npt.ArrayLike, step: float) -> FloatArray:
-    """What the CAN frame carries: the nearest multiple of ``step`` in the int16 range."""
-    raw = np.clip(np.round(np.asarray(values, dtype=np.float64) / step), _RAW_MIN, _RAW_MAX)
-    return raw * step
-
-
-def quantise_telemetry(current_a: npt.ArrayLike, speed_rad_s: npt.ArrayLike,
-                       voltage_v: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Current, speed, voltage rounded to 0.001 A, 0.01 rad/s, 0.001 V per bit."""
-    return (quantise(current_a, CURRENT_A_PER_BIT), quantise(speed_rad_s, SPEED_RAD_S_PER_BIT),
-            quantise(voltage_v, VOLTAGE_V_PER_BIT))
-
-
-@dataclass(frozen=True)
-class FrameStream:
-    """One rover's frames in arrival order, and which grid samples were delivered at all.
-
-    Frame arrays have shape ``(F,)``; ``sent`` has shape ``(n, 4)`` (sample k of wheel j + 1
-    reached the ground station at least once).
-    """
-
-    arrival_s: FloatArray
-    t_s: FloatArray
-    wheel: npt.NDArray[np.int64]
-    current_a: FloatArray
-    speed_rad_s: FloatArray
-    voltage_v: FloatArray
-    sent: BoolArray
-    counts: dict[str, int] = field(default_factory=dict)
-
-
-def link_frames(t_s: npt.ArrayLike, current_a: npt.ArrayLike, speed_rad_s: npt.ArrayLike,
-                voltage_v: npt.ArrayLike, link: LinkNuisance,
-                rng: np.random.Generator) -> FrameStream:
-    """Apply ``link`` to telemetry sampled at ``t_s`` (n,) with values of shape (n, 4).
-
-    The generator is asked for the same draws whatever the nuisance sizes.
-    """
-    t = np.asarray(t_s, dtype=np.float64)
-    cur = np.asarray(current_a, dtype=np.float64)
-    spd = np.asarray(speed_rad_s, dtype=np.float64)
-    vol = np.asarray(voltage_v, dtype=np.float64)
-    n = t.shape[0]
-    shape = (n, 4)
-    u = rng.random((5,) + shape)
-    jitter = rng.random(shape) * link.jitter_s
-    late_steps = rng.integers(1, 4, shape)
-    resend_s = rng.uniform(0.001, 0.005, shape)
-    sent = u[0] >= link.drop_fraction
-    for s in link.silences:
-        sent[(t >= s.start_s) & (t < s.end_s), s.wheel - 1] = False
-    t_rep = t[:, None] + jitter
-    arrival = t_rep.copy()
-    late = sent & (u[2] < link.late_fraction)
-    arrival = np.where(late, arrival + late_steps * TELEMETRY_PERIOD_S, arrival)
-    stale = sent & (u[3] < link.stale_fraction)
-    arrival = np.where(stale, arrival + STALE_DELAY_S, arrival)
-    dup = sent & (u[1] < link.duplicate_fraction)
-    exact = dup & (u[4] < 0.5)
-    resent = dup & ~exact
-    wheels = np.broadcast_to(np.arange(1, 5), shape)
-    parts = [(sent, arrival, t_rep), (exact, arrival + 1e-6, t_rep),
-             (resent, t_rep + resend_s, t_rep + resend_s)]
-    arr, ts, wh, ci, si, vi = [], [], [], [], [], []
-    for mask, a, tr in parts:
-        arr.append(a[mask])
-        ts.append(tr[mask])
-        wh.append(wheels[mask])
-        ci.append(cur[mask])
-        si.append(spd[mask])
-        vi.append(vol[mask])
-    a_all = np.concatenate(arr)
-    w_all = np.concatenate(wh)
-    order = np.lexsort((w_all, a_all))
-    counts = {"grid_samples": int(n * 4), "sent": int(sent.sum()),
-              "lost": int(n * 4 - sent.sum()), "duplicated": int(dup.sum()),
-              "late": int(late.sum()), "stale": int(stale.sum())}
-    return FrameStream(a_all[order], np.concatenate(ts)[order], w_all[order].astype(np.int64),
-                       np.concatenate(ci)[order], np.concatenate(si)[order],
-                       np.concatenate(vi)[order], sent, counts)
-
-
-def feed_fdi(fdi: RoverFdi, frames: FrameStream, end_s: float,
-             period_s: float = TELEMETRY_PERIOD_S) -> list[AlertRecord]:
-    """Feed ``frames`` to ``fdi`` in arrival order, with ``on_tick`` at every ``period_s`` of
-    arrival time (before the frames that arrive at or after the tick); return all records."""
-    out: list[AlertRecord] = []
-    on_sample, on_tick = fdi.on_sample, fdi.on_tick
-    tick_k = 1
-    next_tick = period_s
-    for a, t, w, i, s, v in zip(frames.arrival_s.tolist(), frames.t_s.tolist(),
-                                frames.wheel.tolist(), frames.current_a.tolist(),
-                                frames.speed_rad_s.tolist(), frames.voltage_v.tolist()):
-        if a > end_s:
-            break
-        while a >= next_tick - 1e-9:
-            out += on_tick(next_tick)
-            tick_k += 1
-            next_tick = tick_k * period_s
-        out += on_sample(t, w, i, s, v)
-    while next_tick <= end_s + 1e-9:
-        out += on_tick(next_tick)
-        tick_k += 1
-        next_tick = tick_k * period_s
+    """Groups of at most ``size`` specs of one cell and telemetry rate, in spec order (a fixed
+    grouping: results do not depend on the number of workers or the executor)."""
+    out: list[list[RunSpec]] = []
+    for spec in specs:
+        last = out[-1] if out else None
+        if (last is not None and len(last) < max(1, size) and last[0].cell == spec.cell
+                and last[0].telemetry_period_s == spec.telemetry_period_s):
+            last.append(spec)
+        else:
+            out.append([spec])
     return out
-
-
-def held(values: FloatArray, sent: BoolArray) -> FloatArray:
-    """``values`` (n, 4) with every sample that was not delivered replaced by the last one
-    that was (what a fixed-rate filter sees when frames go missing)."""
-    n = values.shape[0]
-    idx = np.where(sent, np.arange(n)[:, None], 0)
-    idx = np.maximum.accumulate(idx, axis=0)
-    return np.take_along_axis(values, idx, axis=0)
-
-
-# ------------------------------------------------------------------ running one chunk
-
-def _truth_window(spec: RunSpec) -> tuple[int, int] | None:
-    if spec.fault is None:
-        return None
-    k_on = int(math.ceil(spec.fault.schedule.onset_s / TELEMETRY_PERIOD_S - 1e-9))
-    return k_on, int(round(spec.duration_s / TELEMETRY_PERIOD_S))
-
-
-def _baseline_result(spec: RunSpec, t: FloatArray, resid: FloatArray,
-                     cfg: BaselineConfig) -> dict[str, Any]:
-    """The paper's fixed-threshold decision on one rover's (n, 4) residuals."""
-    n = t.shape[0]
-    valid = np.broadcast_to((t >= BASELINE_WARMUP_S)[:, None], (n, 4)).copy()
-    for s in spec.link.silences:
-        valid[(t >= s.start_s) & (t < s.end_s + BASELINE_SILENCE_GUARD_S), s.wheel - 1] = False
-    mag = np.where(valid, np.abs(resid), 0.0)
-    origin = 0.0 if spec.fault is None else spec.fault.schedule.onset_s
-    bins = time_bins(t, BASELINE_BIN_S, origin)
-    starts = first_in_bins(mag > cfg.threshold_rad_s, bins)
-    ks, js = np.nonzero(starts)
-    alarms = [[round(float(t[k]), 4), int(j) + 1] for k, j in zip(ks, js)]
-    # Healthy exposure of the fixed threshold: valid samples on wheels without a fault (and on
-    # the faulted wheel before the onset).
-    healthy = valid.copy()
-    window = _truth_window(spec)
-    if window is not None and spec.fault is not None:
-        healthy[window[0]:, spec.fault.wheel - 1] = False
-    exposure_h = float(healthy.sum()) * TELEMETRY_PERIOD_S / 3600.0
-    thresholds = np.array(BASELINE_SWEEP_RAD_S)
-    sweep = first_in_bins(mag[:, None, :] > thresholds[None, :, None], bins)  # (n, T, 4)
-    false_by_thr = (sweep & healthy[:, None, :]).sum(axis=(0, 2))
-    out: dict[str, Any] = {
-        "threshold_rad_s": cfg.threshold_rad_s,
-        "alarms": alarms,
-        "exposure_wheel_h": exposure_h,
-        "sweep_false": [int(x) for x in false_by_thr],
-        "max_abs_rad_s": [round(float(x), 6) for x in mag.max(axis=0)],
-    }
-    if window is not None and spec.fault is not None:
-        k_on, k_end = window
-        j = spec.fault.wheel - 1
-        post = sweep[k_on:k_end + 1]  # (m, T, 4): alarms from the onset on
-        m = post.shape[0]
-        first = np.where(post.any(axis=0), post.argmax(axis=0), m)  # (T, 4)
-        hit = first[:, j] < m
-        out["sweep_detected"] = [bool(x) for x in hit]
-        out["sweep_delay_s"] = [round(float(t[k_on + first[k, j]] - spec.fault.schedule.onset_s),
-                                      4) if hit[k] else None for k in range(len(thresholds))]
-        earliest = first.min(axis=1)
-        out["sweep_first_wheel"] = [int(np.argmax(first[k] == earliest[k])) + 1
-                                    if earliest[k] < m else None
-                                    for k in range(len(thresholds))]
-        out["post_max_abs_rad_s"] = round(float(mag[k_on:k_end + 1, j].max(initial=0.0)), 6)
-    return out
-
-
-def simulate_chunk(specs: Sequence[RunSpec],
-                   baseline: BaselineConfig | None = None) -> list[dict[str, Any]]:
-    """Simulate ``specs`` together and return one raw result per spec (JSON-ready dicts).
-
-    Each rover runs for its own ``duration_s`` as far as scoring is concerned (the batch runs
-    to the longest).
-    """
-    if not specs:
-        return []
-    bcfg = baseline or BaselineConfig()
-    n = len(specs)
-    gens = [s.generators() for s in specs]
-    sim = BatchRoverSim(
-        missions=[s.mission for s in specs],
-        faults=[[s.fault] if s.fault is not None else [] for s in specs],
-        environment=[s.environment for s in specs],
-        rng=[g[0] for g in gens], n_rovers=n)
-    n_after = max(int(math.ceil(s.duration_s / TELEMETRY_PERIOD_S - 1e-9)) for s in specs)
-    n_samples = n_after + 1
-    t_grid: FloatArray = np.arange(n_samples, dtype=np.float64) * TELEMETRY_PERIOD_S
-    meas = np.zeros((3, n_samples, n, 4))
-    durations = np.array([s.duration_s for s in specs])
-    t_min = np.full(n, np.inf)
-    t_max = np.full(n, -np.inf)
-    k = 0
-    while k < n_samples:
-        m = min(SEGMENT_SAMPLES, n_samples - k if k else n_samples - 1)
-        tr = sim.run(m * TELEMETRY_PERIOD_S, record_every=RECORD_EVERY)
-        skip = 1 if k else 0
-        cur, spd, vol = (tr.current_a[skip:], tr.speed_rad_s[skip:], tr.voltage_v[skip:])
-        rows = cur.shape[0]
-        for r, spec in enumerate(specs):
-            got = measure(cur[:, r], spd[:, r], vol[:, r], spec.noise, gens[r][1],
-                          [()] * rows)
-            q = quantise_telemetry(got.current_a, got.speed_rad_s, got.voltage_v)
-            for c in range(3):
-                meas[c, k:k + rows, r] = q[c]
-        temp = tr.temperature_c[skip:]  # (rows, n, 4)
-        mine = (tr.t_s[skip:, None] <= durations[None, :] + 1e-9)[:, :, None]
-        t_min = np.minimum(t_min, np.where(mine, temp, np.inf).min(axis=(0, 2)))
-        t_max = np.maximum(t_max, np.where(mine, temp, -np.inf).max(axis=(0, 2)))
-        k += rows
-    results: list[dict[str, Any]] = []
-    held_cur = np.zeros((n_samples, n, 4))
-    held_spd = np.zeros((n_samples, n, 4))
-    fdi_parts: list[tuple[list[AlertRecord], dict[str, int], dict[str, Any]]] = []
-    for r, spec in enumerate(specs):
-        n_r = int(round(spec.duration_s / TELEMETRY_PERIOD_S)) + 1
-        frames = link_frames(t_grid[:n_r], meas[0, :n_r, r], meas[1, :n_r, r], meas[2, :n_r, r],
-                             spec.link, gens[r][2])
-        fdi = RoverFdi(spec.run_id)
-        alerts = feed_fdi(fdi, frames, spec.duration_s)
-        snap = fdi.snapshot()
-        stale = sum(w.stale_frames for w in snap.wheels)
-        end: dict[str, Any] = {}
-        if spec.fault is not None:
-            w = snap.wheel(spec.fault.wheel)
-            end = {"status": None if w.status is None else w.status.value,
-                   "model": None if w.model is None else w.model.value, "ratio": w.ratio}
-        counts = dict(frames.counts, fed=int(frames.arrival_s.size), stale_dropped=stale)
-        fdi_parts.append((alerts, counts, end))
-        sent = np.ones((n_samples, 4), dtype=bool)
-        sent[:n_r] = frames.sent
-        held_cur[:, r] = held(meas[0, :, r], sent)
-        held_spd[:, r] = held(meas[1, :, r], sent)
-    resid = batch_residuals(held_cur.reshape(n_samples, n * 4),
-                            held_spd.reshape(n_samples, n * 4), bcfg).reshape(n_samples, n, 4)
-    for r, spec in enumerate(specs):
-        n_r = int(round(spec.duration_s / TELEMETRY_PERIOD_S)) + 1
-        alerts, counts, end = fdi_parts[r]
-        result = spec.describe()
-        result.update(
-            frames=counts,
-            temperature_c=[round(float(t_min[r]), 2), round(float(t_max[r]), 2)],
-            alerts=[a.to_dict() for a in alerts],
-            end_estimate=end,
-            baseline=_baseline_result(spec, t_grid[:n_r], resid[:n_r, r], bcfg),
-        )
-        results.append(result)
-    return results

@@ -2,24 +2,37 @@
 
 Pure functions, no simulation: a run is judged only from its
 :class:`~protocols.alerts.AlertRecord` transitions (for the default detector) or its
-fixed-threshold alarm samples (for the paper's baseline, turned into the same records by
-:func:`episodes_to_records`), against the ground truth of the fault that was injected.
+fixed-threshold alarms (for the paper's baseline, turned into the same records), against the
+ground truth of the shorts that were injected (:class:`~rover_hil.results.FaultTruth`).
 
-Definitions (the evaluation report repeats them):
+Definitions (the evaluation report repeats them). "Short records" are ``short_circuit``
+records; only those on the truth's wheel between its onset and the end of the window count
+for it.
 
-* **detection**: a ``short_circuit`` record in state CONFIRMED on the faulted wheel at or after
-  the onset (and no later than the end of the scored window);
-* **delay**: that record's ``t`` minus the onset. For a ramped fault the onset is the start of
-  the ramp (delta = 0), so the delay includes the time the fault needed to grow. The
-  **suspected delay** is the same for the first SUSPECTED record on the faulted wheel;
-* **isolation**: the first CONFIRMED short after the onset, on any wheel, names the faulted
-  wheel (undefined when there is none);
-* **model right**: the model of the detecting CONFIRMED record equals the injected model;
-  **right within 1 s**: detected no later than onset + 1 s *and* model right;
-* **ratio error**: ``|ratio - delta(t_alert)|`` with the delta acting at the alert time (for an
-  abrupt fault that is the final delta), and ``|ratio - delta_final|``;
-* **false alarm**: a CONFIRMED short on a wheel without a fault, or on the faulted wheel before
-  the onset. Their exposure is the healthy wheel time (:func:`healthy_exposure_h`);
+* **detected**: a CONFIRMED record; **delay** = the *first* CONFIRMED record's ``t`` minus
+  the reference (the onset, or the first motion / the monitor's start when later). For a
+  ramped or growing short the onset is the start of the growth (delta = 0);
+* **first-alert delay**: the same for the first record of any state but CLEARED;
+* **isolation**: the first CONFIRMED short after the onset, on any wheel, is on a faulted wheel;
+* **model right**: the first CONFIRMED record's model; **within 1 s**: detected by
+  reference + 1 s with the right model;
+* **ratio error at alert**: ``|ratio - delta(t)|`` of the first CONFIRMED record, with the
+  shorted delta acting at that time (for an intermittent short the delta while in contact);
+  **final**: against the final delta;
+* **last ratio**: the latest short record in the window that carries a delta (a detector may
+  re-emit a CONFIRMED record as its estimate moves); its error is against the shorted delta at
+  the end of the window;
+* **intermittent flagged**: a short record on the wheel whose ``detail`` contains the word
+  ``intermittent`` (or whose ``intermittent`` field is true);
+* **checkpoints** (growing shorts): at each checkpoint the latest record's delta against the
+  truth; **in time**: confirmed by the truth's deadline;
+* **false alarm**: a CONFIRMED short on a wheel without a fault, or on a faulted wheel before
+  its onset, while the monitor listens. Exposure: the healthy wheel time;
+* **passed**, per family: abrupt / ramped: detected; power-on and late start: confirmed within
+  5 s of the reference, right model, first delta within +-0.05; growing: confirmed in time and
+  every checkpoint within +-0.05; intermittent: confirmed, flagged intermittent, first delta
+  within +-0.05 of the shorted value; two faults: both wheels confirmed with the right model and
+  delta within +-0.05;
 * **baseline alarm**: the paper's fixed threshold has no lifecycle; it raises at most one
   alarm per wheel per time bin in which its residual crosses the threshold
   (:func:`first_in_bins`), scored like a CONFIRMED record;
@@ -31,151 +44,160 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from protocols.alerts import AlertKind, AlertRecord, AlertState
+from rover_hil.results import (
+    Checkpoint,
+    DetectionScore,
+    Family,
+    FaultTruth,
+    LostScore,
+    RunResult,
+    RunScore,
+    Silence,
+)
+
+__all__ = ["FaultTruth", "Silence", "DetectionScore", "LostScore"]
 
 BoolArray = npt.NDArray[np.bool_]
 FloatArray = npt.NDArray[np.float64]
 
-#: A confirmed alert this close after the onset counts as "within 1 s" (A/B accuracy).
+#: A confirmed alert this close after the reference counts as "within 1 s" (A/B accuracy).
 EARLY_MODEL_S = 1.0
+#: The delta tolerance of every target (absolute shorted fraction).
+RATIO_TOLERANCE = 0.05
 #: Timestamps are float seconds; a record at onset - 1e-9 is at the onset.
 _EPS_S = 1e-9
 
 
-@dataclass(frozen=True)
-class FaultTruth:
-    """What was injected: wheel 1-4, model ``"A"``/``"B"``, final ratio delta, schedule.
-
-    ``end_s`` is the end of the scored window (records after it are ignored).
-    """
-
-    wheel: int
-    model: str
-    ratio: float
-    onset_s: float
-    ramp_s: float
-    end_s: float
-
-    def delta_at(self, t_s: float) -> float:
-        """Shorted fraction acting at ``t_s`` (0 before the onset, linear over the ramp)."""
-        if t_s < self.onset_s:
-            return 0.0
-        if self.ramp_s <= 0.0:
-            return self.ratio
-        return self.ratio * min(1.0, (t_s - self.onset_s) / self.ramp_s)
+def _shorts(alerts: Iterable[AlertRecord], state: AlertState | None = None) -> list[AlertRecord]:
+    return sorted((a for a in alerts if a.kind is AlertKind.SHORT_CIRCUIT
+                   and (state is None or a.state is state)), key=lambda a: (a.t, a.seq))
 
 
-@dataclass(frozen=True)
-class Silence:
-    """An injected silence: no frame of ``wheel`` in ``[start_s, start_s + duration_s)``."""
-
-    wheel: int
-    start_s: float
-    duration_s: float
-
-    @property
-    def end_s(self) -> float:
-        return self.start_s + self.duration_s
+def _truths(truth: FaultTruth | Sequence[FaultTruth] | None) -> tuple[FaultTruth, ...]:
+    if truth is None:
+        return ()
+    if isinstance(truth, FaultTruth):
+        return (truth,)
+    return tuple(truth)
 
 
-@dataclass(frozen=True)
-class DetectionScore:
-    """The score of one fault run (see the module docstring for each definition)."""
-
-    detected: bool
-    delay_s: float | None
-    suspected_delay_s: float | None
-    isolated: bool | None
-    model: str | None
-    model_right: bool | None
-    model_right_within_1s: bool
-    ratio: float | None
-    ratio_error_at_alert: float | None
-    ratio_error_final: float | None
-    false_alarms: int
-
-
-@dataclass(frozen=True)
-class LostScore:
-    """Telemetry-lost behaviour of one run around the injected silences."""
-
-    silences: int
-    suspected: int  # silences that got a telemetry_lost SUSPECTED record on their wheel
-    confirmed: int  # ... and a CONFIRMED one
-    misfires: int  # telemetry_lost SUSPECTED records outside every silence
-    shorts_near_silence: int  # short_circuit SUSPECTED records on a silent wheel near a silence
-
-
-def _shorts(alerts: Iterable[AlertRecord], state: AlertState) -> list[AlertRecord]:
-    return sorted((a for a in alerts if a.kind is AlertKind.SHORT_CIRCUIT and a.state is state),
-                  key=lambda a: (a.t, a.seq))
-
-
-def is_false_alarm(record: AlertRecord, truth: FaultTruth | None) -> bool:
-    """A CONFIRMED short that does not belong to the injected fault."""
+def is_false_alarm(record: AlertRecord,
+                   truth: FaultTruth | Sequence[FaultTruth] | None) -> bool:
+    """A CONFIRMED short that belongs to no injected short."""
     if record.kind is not AlertKind.SHORT_CIRCUIT or record.state is not AlertState.CONFIRMED:
         return False
-    if truth is None or record.wheel != truth.wheel:
-        return True
-    return record.t < truth.onset_s - _EPS_S
+    for f in _truths(truth):
+        if record.wheel == f.wheel and record.t >= f.onset_s - _EPS_S:
+            return False
+    return True
 
 
-def count_false_alarms(alerts: Iterable[AlertRecord], truth: FaultTruth | None = None) -> int:
+def count_false_alarms(alerts: Iterable[AlertRecord],
+                       truth: FaultTruth | Sequence[FaultTruth] | None = None) -> int:
     """Number of CONFIRMED shorts on healthy wheels (all wheels when ``truth`` is None) or on
-    the faulted wheel before the onset."""
+    a faulted wheel before its onset."""
     return sum(1 for a in alerts if is_false_alarm(a, truth))
 
 
-def healthy_exposure_h(duration_s: float, truth: FaultTruth | None = None) -> float:
-    """Wheel-hours in which a confirmed short is a false alarm: 4 wheels over ``duration_s``,
-    less the faulted wheel's time from the onset on."""
-    wheel_s = 4.0 * duration_s
-    if truth is not None:
-        wheel_s -= max(0.0, duration_s - truth.onset_s)
+def healthy_exposure_h(duration_s: float,
+                       truth: FaultTruth | Sequence[FaultTruth] | None = None,
+                       start_s: float = 0.0) -> float:
+    """Wheel-hours in which a confirmed short is a false alarm: 4 wheels from ``start_s`` to
+    ``duration_s``, less each faulted wheel's time from its onset on."""
+    wheel_s = 4.0 * max(0.0, duration_s - start_s)
+    for f in _truths(truth):
+        wheel_s -= max(0.0, duration_s - max(f.onset_s, start_s))
     return wheel_s / 3600.0
 
 
-def score_fault_run(alerts: Sequence[AlertRecord], truth: FaultTruth) -> DetectionScore:
-    """Score one fault run from its alert records (any order, any kinds)."""
+def _is_intermittent(a: AlertRecord) -> bool:
+    return "intermittent" in a.detail.lower() or bool(getattr(a, "intermittent", False))
+
+
+def score_fault(alerts: Sequence[AlertRecord], truth: FaultTruth,
+                fault_wheels: Iterable[int] | None = None) -> DetectionScore:
+    """Score one injected short from a run's records (any order, any kinds)."""
+    wheels = set(fault_wheels) if fault_wheels is not None else {truth.wheel}
 
     def in_window(a: AlertRecord) -> bool:
         return truth.onset_s - _EPS_S <= a.t <= truth.end_s + _EPS_S
 
-    confirmed = [a for a in _shorts(alerts, AlertState.CONFIRMED) if in_window(a)]
-    suspected = [a for a in _shorts(alerts, AlertState.SUSPECTED) if in_window(a)]
-    on_wheel = [a for a in confirmed if a.wheel == truth.wheel]
-    sus_on_wheel = [a for a in suspected if a.wheel == truth.wheel]
-    hit = on_wheel[0] if on_wheel else None
-    isolated = None if not confirmed else confirmed[0].wheel == truth.wheel
-    if hit is None:
-        return DetectionScore(
-            detected=False, delay_s=None,
-            suspected_delay_s=sus_on_wheel[0].t - truth.onset_s if sus_on_wheel else None,
-            isolated=isolated, model=None, model_right=None, model_right_within_1s=False,
-            ratio=None, ratio_error_at_alert=None, ratio_error_final=None,
-            false_alarms=count_false_alarms(alerts, truth))
-    delay = max(0.0, hit.t - truth.onset_s)
-    model_right = hit.model == truth.model
-    ratio = hit.ratio
-    return DetectionScore(
-        detected=True,
-        delay_s=delay,
-        suspected_delay_s=(max(0.0, sus_on_wheel[0].t - truth.onset_s) if sus_on_wheel
-                           else delay),
-        isolated=isolated,
-        model=hit.model,
-        model_right=model_right,
-        model_right_within_1s=model_right and delay <= EARLY_MODEL_S + _EPS_S,
-        ratio=ratio,
-        ratio_error_at_alert=None if ratio is None else abs(ratio - truth.delta_at(hit.t)),
-        ratio_error_final=None if ratio is None else abs(ratio - truth.ratio),
-        false_alarms=count_false_alarms(alerts, truth),
+    window = [a for a in _shorts(alerts) if in_window(a)]
+    confirmed = [a for a in window if a.state is AlertState.CONFIRMED]
+    mine = [a for a in window if a.wheel == truth.wheel]
+    hit = next((a for a in mine if a.state is AlertState.CONFIRMED), None)
+    first = next((a for a in mine if a.state is not AlertState.CLEARED), None)
+    with_ratio = [a for a in mine if a.ratio is not None]
+    last = with_ratio[-1] if with_ratio else None
+    checkpoints = []
+    for t_c in truth.checkpoints_s:
+        before = [a for a in with_ratio if a.t <= t_c + _EPS_S]
+        checkpoints.append(Checkpoint(t_c, truth.shorted_at(t_c),
+                                      before[-1].ratio if before else None))
+    ref = truth.ref_s
+    end_delta = truth.shorted_at(truth.end_s)
+    last_error = None if last is None or last.ratio is None else abs(last.ratio - end_delta)
+    common = dict(
+        first_alert_delay_s=None if first is None else max(0.0, first.t - ref),
+        isolated=None if not confirmed else confirmed[0].wheel in wheels,
+        last_model=None if last is None else last.model,
+        last_ratio=None if last is None else last.ratio,
+        last_ratio_error=last_error,
+        intermittent_flagged=any(_is_intermittent(a) for a in mine),
+        checkpoints=tuple(checkpoints),
     )
+    if hit is None:
+        return DetectionScore(detected=False, delay_s=None, model=None, model_right=None,
+                              model_right_within_1s=False, ratio=None,
+                              ratio_error_at_alert=None, ratio_error_final=None,
+                              in_time=None if truth.deadline_s is None else False,
+                              **common)  # type: ignore[arg-type]
+    delay = max(0.0, hit.t - ref)
+    model_right = hit.model == truth.model
+    return DetectionScore(
+        detected=True, delay_s=delay, model=hit.model, model_right=model_right,
+        model_right_within_1s=model_right and delay <= EARLY_MODEL_S + _EPS_S,
+        ratio=hit.ratio,
+        ratio_error_at_alert=None if hit.ratio is None
+        else abs(hit.ratio - truth.shorted_at(hit.t)),
+        ratio_error_final=None if hit.ratio is None else abs(hit.ratio - truth.ratio),
+        in_time=None if truth.deadline_s is None else hit.t <= truth.deadline_s + _EPS_S,
+        **common)  # type: ignore[arg-type]
+
+
+def score_fault_run(alerts: Sequence[AlertRecord], truth: FaultTruth) -> DetectionScore:
+    """Score a run with one injected short (see :func:`score_fault`)."""
+    return score_fault(alerts, truth)
+
+
+def _ratio_ok(error: float | None) -> bool:
+    return error is not None and error <= RATIO_TOLERANCE + 1e-12
+
+
+def passed(family: Family, scores: Sequence[DetectionScore]) -> bool | None:
+    """Whether a run meets its family's definition (module docstring); None for healthy."""
+    if family is Family.HEALTHY or not scores:
+        return None
+    if family in (Family.ABRUPT, Family.RAMPED):
+        return all(s.detected for s in scores)
+    if family in (Family.POWER_ON, Family.LATE_START):
+        return all(s.detected and bool(s.in_time) and bool(s.model_right)
+                   and _ratio_ok(s.ratio_error_at_alert) for s in scores)
+    if family is Family.GROWING:
+        return all(s.detected and bool(s.in_time) and all(c.within for c in s.checkpoints)
+                   for s in scores)
+    if family is Family.INTERMITTENT:
+        return all(s.detected and s.intermittent_flagged and _ratio_ok(s.ratio_error_at_alert)
+                   for s in scores)
+    if family is Family.TWO_FAULTS:
+        return all(s.detected and bool(s.model_right) and _ratio_ok(s.ratio_error_at_alert)
+                   for s in scores)
+    raise ValueError(f"no definition for {family}")
 
 
 def score_silences(alerts: Sequence[AlertRecord], silences: Sequence[Silence],
@@ -203,6 +225,35 @@ def score_silences(alerts: Sequence[AlertRecord], silences: Sequence[Silence],
     shorts = sum(1 for a in _shorts(alerts, AlertState.SUSPECTED)
                  if any(within(a, s, 0.0, 2.0) for s in silences))
     return LostScore(len(silences), suspected, confirmed, misfires, shorts)
+
+
+def baseline_records(result: RunResult) -> list[AlertRecord]:
+    """The baseline's alarms at its default threshold as CONFIRMED short records."""
+    return [AlertRecord("baseline", int(w), AlertKind.SHORT_CIRCUIT, AlertState.CONFIRMED,
+                        None, None, float(t), seq=k)
+            for k, (t, w) in enumerate(result.baseline.alarms)]
+
+
+def score_run(result: RunResult) -> RunScore:
+    """Every score of one run: detector and baseline per injected short, false alarms, link."""
+    cond = result.conditions
+    truths = cond.faults
+    alerts = result.alerts
+    base = baseline_records(result)
+    wheels = [f.wheel for f in truths]
+    detector = tuple(score_fault(alerts, f, wheels) for f in truths)
+    return RunScore(
+        false_alarms=count_false_alarms(alerts, truths),
+        exposure_wheel_h=healthy_exposure_h(cond.duration_s, truths, result.monitor_start_s),
+        suspected_false=sum(
+            1 for a in _shorts(alerts, AlertState.SUSPECTED)
+            if not any(a.wheel == f.wheel and a.t >= f.onset_s - _EPS_S for f in truths)),
+        baseline_false_alarms=count_false_alarms(base, truths),
+        lost=score_silences(alerts, cond.silences),
+        detector=detector,
+        baseline=tuple(score_fault(base, f, wheels) for f in truths),
+        passed=passed(cond.family, detector),
+    )
 
 
 # ------------------------------------------------------------------ the paper's baseline
@@ -242,7 +293,6 @@ def alarms_to_records(t_s: npt.ArrayLike, starts: npt.ArrayLike,
 
     ``t_s`` has shape ``(n,)`` and ``starts`` ``(n, 4)`` (wheel j + 1 in column j), e.g. from
     :func:`first_in_bins`. The paper's method has no confirmation step: a crossing is its alarm.
-    The records can then be scored exactly like the default detector's.
     """
     t = np.asarray(t_s, dtype=np.float64)
     s = np.asarray(starts, dtype=bool)
@@ -281,3 +331,10 @@ def binomial_lower_bound(successes: int, trials: int, confidence: float = 0.95) 
     from scipy.stats import beta
 
     return float(beta.ppf(1.0 - confidence, successes, trials - successes + 1))
+
+
+def poisson_upper95(k: int) -> float:
+    """One-sided 95 % upper bound of a Poisson mean with ``k`` observed events."""
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(0.95, 2 * (k + 1)) / 2.0)
