@@ -285,11 +285,12 @@ class BatchRoverSim:
         s_list = _as_list(spread, n, "spread")
         if s_list is None:
             s_list = [spread if spread is not None else MotorSpread()] * n
-        if not all(isinstance(s, MotorSpread) for s in s_list):
+        spreads = [s for s in s_list if isinstance(s, MotorSpread)]
+        if len(spreads) != n:
             raise ParameterError("spread must be MotorSpread values")
-        self._spread_r = np.array([s.resistance for s in s_list])  # type: ignore[union-attr]
-        self._spread_ke = np.array([s.emf for s in s_list])  # type: ignore[union-attr]
-        self._spread_kt = np.array([s.torque for s in s_list])  # type: ignore[union-attr]
+        self._spread_r = np.array([s.resistance for s in spreads])
+        self._spread_ke = np.array([s.emf for s in spreads])
+        self._spread_kt = np.array([s.torque for s in spreads])
         self._loads: list[list[LoadDisturbance]] = [list(e.loads) for e in self._envs]
         self._armed: list[list[tuple[int, Fault]]] = [[] for _ in range(n)]
         if rng is None:
@@ -606,7 +607,8 @@ class BatchRoverSim:
         phi, gamma = discretize(
             r_eff, mp.inductance_h * self._ls[idx],
             mp.torque_constant_nm_a * self._spread_kt[idx] * k_eff,
-            mp.emf_constant_v_s_rad * self._spread_ke[idx] * k_eff, mp.viscous_friction_nm_s_rad + self._extra_b[idx],
+            mp.emf_constant_v_s_rad * self._spread_ke[idx] * k_eff,
+            mp.viscous_friction_nm_s_rad + self._extra_b[idx],
             mp.inertia_kg_m2, self.dt_s)
         c = self._coef
         c[0][idx], c[1][idx] = phi[:, 0, 0], phi[:, 0, 1]

@@ -192,6 +192,10 @@ class CampaignConfig:
     # -- a short present when the monitor starts
     late_start_ratio: float = 0.20
     late_start_runs: int = 10
+    #: The monitor starts this long after the short's onset (drawn in the range, s).
+    late_start_delay_s: tuple[float, float] = (3.0, 20.0)
+    #: ... and is scored for this long after the latest possible start (s).
+    late_start_post_s: float = 8.0
     # -- healthy driving
     profiles: tuple[str, ...] = PROFILES
     healthy_runs_per_profile: int = 32
@@ -474,10 +478,10 @@ def late_start_spec(cfg: CampaignConfig, model: str, rep: int) -> RunSpec:
     fault = ShortCircuitFault(wheel, FaultModel(model), cfg.late_start_ratio,
                               Schedule(onset_s=onset))
     start = _STARTS[rep % len(_STARTS)]
-    window = (onset + 3.0, onset + 20.0)
+    window = (onset + cfg.late_start_delay_s[0], onset + cfg.late_start_delay_s[1])
     spec = _fault_run(cfg, key, Family.LATE_START,
                       f"late start {model} {cfg.late_start_ratio:.0%}",
-                      round(window[1] + 8.0, 2), [fault], rng, start=start,
+                      round(window[1] + cfg.late_start_post_s, 2), [fault], rng, start=start,
                       start_window_s=window)
     return replace(spec, mission=replace(spec.mission, dwell_s=3.0))
 

@@ -181,7 +181,9 @@ def _how(meta: CampaignMeta) -> list[str]:
         f"30 %, {', '.join(cfg.two_fault_modes)} (the second 2-6 s later), "
         f"{cfg.two_fault_runs} runs each.",
         f"- Late start: a {cfg.late_start_ratio:.0%} short 2-6 s into a stop-and-go drive "
-        "(3 s at each waypoint); the monitor starts 3-20 s after the onset, at random, "
+        "(3 s at each waypoint); the monitor starts "
+        f"{cfg.late_start_delay_s[0]:g}-{cfg.late_start_delay_s[1]:g} s after the onset, at "
+        "random, "
         f"mid-turn or at standstill in turn; {cfg.late_start_runs} runs per model.",
         f"- Healthy runs: {cfg.healthy_runs_per_profile} runs of {cfg.healthy_duration_s:g} s "
         f"per nuisance profile (heating: {cfg.heating_runs} of {cfg.heating_duration_s:g} s; "
