@@ -180,7 +180,7 @@ class CampaignConfig:
     # -- growing shorts (rates in delta per second: 0.0005 = 0.05 %/s)
     growing_rates_per_s: tuple[float, ...] = (0.0005, 0.001, 0.005, 0.01, 0.02)
     growing_final: float = 0.30
-    growing_runs: int = 4
+    growing_runs: int = 3
     growing_onset_range_s: tuple[float, float] = (5.0, 10.0)
     # -- intermittent shorts
     intermittent_ratios: tuple[float, ...] = (0.20, 0.30)
@@ -200,6 +200,8 @@ class CampaignConfig:
     profiles: tuple[str, ...] = PROFILES
     healthy_runs_per_profile: int = 32
     healthy_duration_s: float = 200.0
+    #: Runs of the tolerance, stop-and-go and 50 Hz profiles.
+    extra_profile_runs: int = 16
     #: Strong heating runs: fewer and longer (the winding needs minutes to heat 40 K).
     heating_runs: int = 6
     heating_duration_s: float = 240.0
@@ -220,7 +222,8 @@ class CampaignConfig:
                    power_on_ratios=(0.20,), power_on_runs=1, growing_rates_per_s=(0.02,),
                    growing_runs=1, intermittent_ratios=(0.30,), intermittent_runs=1,
                    intermittent_post_onset_s=6.0, two_fault_runs=1, late_start_runs=1,
-                   healthy_runs_per_profile=1, healthy_duration_s=20.0, heating_runs=1,
+                   healthy_runs_per_profile=1, healthy_duration_s=20.0, extra_profile_runs=1,
+                   heating_runs=1,
                    heating_duration_s=20.0, staggered_starts=2, staggered_duration_s=30.0)
 
     def runs_for(self, model: str, ratio: float, shape: FaultShape) -> int:
@@ -234,6 +237,8 @@ class CampaignConfig:
             return self.heating_runs
         if profile == "late_start":
             return self.staggered_starts
+        if profile in ("tolerance", "stop_and_go", "rate_50hz"):
+            return self.extra_profile_runs
         return self.healthy_runs_per_profile
 
     def healthy_duration(self, profile: str) -> float:
@@ -574,15 +579,24 @@ def campaign_specs(cfg: CampaignConfig) -> tuple[list[RunSpec], list[RunSpec]]:
     return faults, healthy
 
 
+#: A cell with fewer runs than this is simulated one rover per chunk: the one-rover kernel is
+#: faster than the batch kernel below about this many rovers.
+BATCH_FROM = 16
+
+
 def chunked(specs: Sequence[RunSpec], size: int) -> list[list[RunSpec]]:
-    """Groups of at most ``size`` specs of one cell and telemetry rate, in spec order (a fixed
-    grouping: results do not depend on the number of workers or the executor)."""
-    out: list[list[RunSpec]] = []
+    """Groups of at most ``size`` specs of one cell and telemetry rate, in spec order; a cell
+    of fewer than :data:`BATCH_FROM` runs goes one run per group. A fixed grouping: results
+    do not depend on the number of workers or the executor."""
+    cells: list[list[RunSpec]] = []
     for spec in specs:
-        last = out[-1] if out else None
-        if (last is not None and len(last) < max(1, size) and last[0].cell == spec.cell
-                and last[0].telemetry_period_s == spec.telemetry_period_s):
-            last.append(spec)
+        if cells and cells[-1][0].cell == spec.cell and (
+                cells[-1][0].telemetry_period_s == spec.telemetry_period_s):
+            cells[-1].append(spec)
         else:
-            out.append([spec])
+            cells.append([spec])
+    out: list[list[RunSpec]] = []
+    for cell in cells:
+        step = max(1, size) if len(cell) >= BATCH_FROM else 1
+        out += [cell[k:k + step] for k in range(0, len(cell), step)]
     return out

@@ -186,7 +186,8 @@ def _how(meta: CampaignMeta) -> list[str]:
         "random, "
         f"mid-turn or at standstill in turn; {cfg.late_start_runs} runs per model.",
         f"- Healthy runs: {cfg.healthy_runs_per_profile} runs of {cfg.healthy_duration_s:g} s "
-        f"per nuisance profile (heating: {cfg.heating_runs} of {cfg.heating_duration_s:g} s; "
+        f"per nuisance profile (tolerance, stop-and-go and 50 Hz: {cfg.extra_profile_runs}; "
+        f"heating: {cfg.heating_runs} of {cfg.heating_duration_s:g} s; "
         f"staggered starts: {cfg.staggered_starts} of {cfg.staggered_duration_s:g} s), missions "
         "and speeds drawn as for the fault runs.",
         "- Seeds: every run has its own `numpy.random.SeedSequence(seed, spawn_key=...)` keyed "

@@ -173,7 +173,12 @@ class BaselineResult:
 
 @dataclass(frozen=True)
 class RunResult:
-    """One simulated run: its conditions, the monitor's records, the baseline, the frames."""
+    """One simulated run: its conditions, the monitor's records, the baseline, the frames.
+
+    ``monitor_start_s``: when the monitor began to receive; ``first_motion_s``: the first
+    telemetry sample at or after it at which a wheel turns at 0.5 rad/s or more;
+    ``temperature_c``: the coldest and hottest winding of the run.
+    """
 
     conditions: RunConditions
     monitor_start_s: float

@@ -195,10 +195,12 @@ def simulate_chunk(specs: Sequence[RunSpec],
     status_every = max(1, int(round(STATUS_PERIOD_S / period)))
     for r, spec in enumerate(specs):
         n_r = int(round(spec.duration_s / period)) + 1
-        moving = np.flatnonzero(np.abs(true_speed[:n_r, r]).max(axis=1) >= MOVING_RAD_S)
-        first_motion = float(t_grid[moving[0]]) if moving.size else 0.0
         start = _monitor_start(spec, t_grid[:n_r], true_speed[:n_r, r], body[3, :n_r, r],
                                gens[r][3])
+        # The first motion the monitor can see: at or after its start.
+        moving = np.flatnonzero((np.abs(true_speed[:n_r, r]).max(axis=1) >= MOVING_RAD_S)
+                                & (t_grid[:n_r] >= start - 1e-9))
+        first_motion = float(t_grid[moving[0]]) if moving.size else start
         stream = link_frames(t_grid[:n_r], meas[0, :n_r, r], meas[1, :n_r, r],
                              meas[2, :n_r, r], spec.link, gens[r][2], period)
         ks = np.arange(0, n_r, status_every)
