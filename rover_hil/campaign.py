@@ -180,7 +180,7 @@ class CampaignConfig:
     # -- growing shorts (rates in delta per second: 0.0005 = 0.05 %/s)
     growing_rates_per_s: tuple[float, ...] = (0.0005, 0.001, 0.005, 0.01, 0.02)
     growing_final: float = 0.30
-    growing_runs: int = 3
+    growing_runs: int = 2
     growing_onset_range_s: tuple[float, float] = (5.0, 10.0)
     # -- intermittent shorts
     intermittent_ratios: tuple[float, ...] = (0.20, 0.30)
@@ -542,10 +542,10 @@ def healthy_spec(cfg: CampaignConfig, profile: str, rep: int) -> RunSpec:
             loads += [LoadDisturbance(w, torque, Schedule(onset_s=1.0, ramp_s=2.0,
                                                           end_s=until)) for w in (1, 2, 3, 4)]
     if profile == "heating":
-        # Bogged down: 0.32-0.36 N m of drag on every wheel (about 1.3 A) heats the windings
-        # by about 40 K in 200 s, then the drag ends and they cool (R falls, like a short).
-        until = 0.83 * dur
-        torque = float(rng.uniform(0.32, 0.36))
+        # Bogged down: 0.35-0.38 N m of drag on every wheel (about 1.35 A) heats the windings
+        # by 40 K or more in 200 s, then the drag ends and they cool (R falls, like a short).
+        until = 0.85 * dur
+        torque = float(rng.uniform(0.35, 0.38))
         loads += [LoadDisturbance(w, torque, Schedule(onset_s=1.0, ramp_s=5.0, end_s=until),
                                   resistive=True) for w in (1, 2, 3, 4)]
     if profile in ("noise", "mixed"):

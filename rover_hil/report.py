@@ -65,8 +65,9 @@ PROFILE_TEXT = {
              "nuisances at once",
     "tolerance": "every motor's R, Ke and Kt drawn uniformly within +-5 % of the nominal "
                  "(Table I) values, independently per motor",
-    "heating": "bogged down: 0.32-0.36 N m of drag on every wheel (about 1.3 A) for 83 % of a "
-               "240 s run heats the windings by about 40 K, then they cool",
+    "heating": "bogged down: 0.35-0.38 N m of drag on every wheel (about 1.35 A) for 85 % of "
+               "the run (240 s in the full campaign) heats the windings by 40 K or more, then "
+               "they cool",
     "stop_and_go": "the rover stands still (0 V) for 1-5 s at every waypoint, then drives on",
     "rate_50hz": "motor telemetry at 50 Hz per wheel instead of 100 Hz",
     "late_start": "stop-and-go turning missions; the monitor receives nothing before a moment "

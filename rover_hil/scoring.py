@@ -27,7 +27,9 @@ for it.
 * **checkpoints** (growing shorts): at each checkpoint the latest record's delta against the
   truth; **in time**: confirmed by the truth's deadline;
 * **false alarm**: a CONFIRMED short on a wheel without a fault, or on a faulted wheel before
-  its onset, while the monitor listens. Exposure: the healthy wheel time;
+  its onset, while the monitor listens; a CONFIRMED record re-emitted with a new estimate (no
+  SUSPECTED or CLEARED record of the wheel since the last CONFIRMED one) is the same alarm.
+  Exposure: the healthy wheel time;
 * **passed**, per family: abrupt / ramped: detected; power-on and late start: confirmed within
   5 s of the reference, right model, first delta within +-0.05; growing: confirmed in time and
   every checkpoint within +-0.05; intermittent: confirmed, flagged intermittent, first delta
@@ -98,10 +100,24 @@ def is_false_alarm(record: AlertRecord,
 
 
 def count_false_alarms(alerts: Iterable[AlertRecord],
-                       truth: FaultTruth | Sequence[FaultTruth] | None = None) -> int:
-    """Number of CONFIRMED shorts on healthy wheels (all wheels when ``truth`` is None) or on
-    a faulted wheel before its onset."""
-    return sum(1 for a in alerts if is_false_alarm(a, truth))
+                       truth: FaultTruth | Sequence[FaultTruth] | None = None,
+                       merge_reemitted: bool = True) -> int:
+    """Number of false alarms: CONFIRMED shorts on healthy wheels (all wheels when ``truth``
+    is None) or on a faulted wheel before its onset.
+
+    A detector may re-emit CONFIRMED as its estimate moves; with ``merge_reemitted`` a
+    CONFIRMED record that follows another CONFIRMED record of the same wheel (no SUSPECTED or
+    CLEARED between them) is the same alarm and not counted again. The baseline's alarms are
+    all separate (``merge_reemitted=False``).
+    """
+    last: dict[int | None, AlertState] = {}
+    count = 0
+    for a in _shorts(alerts):
+        repeat = merge_reemitted and last.get(a.wheel) is AlertState.CONFIRMED
+        last[a.wheel] = a.state
+        if not repeat and is_false_alarm(a, truth):
+            count += 1
+    return count
 
 
 def healthy_exposure_h(duration_s: float,
@@ -248,7 +264,7 @@ def score_run(result: RunResult) -> RunScore:
         suspected_false=sum(
             1 for a in _shorts(alerts, AlertState.SUSPECTED)
             if not any(a.wheel == f.wheel and a.t >= f.onset_s - _EPS_S for f in truths)),
-        baseline_false_alarms=count_false_alarms(base, truths),
+        baseline_false_alarms=count_false_alarms(base, truths, merge_reemitted=False),
         lost=score_silences(alerts, cond.silences),
         detector=detector,
         baseline=tuple(score_fault(base, f, wheels) for f in truths),

@@ -206,3 +206,27 @@ def test_dask_without_an_address_starts_a_loopback_cluster() -> None:
         future = client.submit(work, (0, power_on))  # type: ignore[attr-defined]
         index, results, _ = future.result()
     assert index == 0 and results == simulate_chunk(power_on)
+
+
+def test_the_monitor_starts_mid_turn_or_at_standstill_inside_its_window() -> None:
+    from dataclasses import replace
+
+    import numpy as np
+
+    from rover_hil.runner import _monitor_start
+
+    t = np.arange(0.0, 30.0, 0.01)
+    speed = np.tile(np.where((t > 12.0) & (t < 14.0), 0.0, 8.0)[:, None], (1, 4))
+    yaw = np.where((t > 20.0) & (t < 21.0), 0.8, 0.0)
+    _, healthy = campaign_specs(CampaignConfig.quick())
+    spec = next(s for s in healthy if s.profile == "late_start")
+    spec = replace(spec, start_window_s=(5.0, 25.0), duration_s=30.0)
+    for kind, inside in ((MonitorStart.MID_TURN, (20.0, 21.0)),
+                         (MonitorStart.STANDSTILL, (12.0, 14.0)),
+                         (MonitorStart.RANDOM, (5.0, 25.0))):
+        for seed in range(5):
+            got = _monitor_start(replace(spec, start=kind), t, speed, yaw,
+                                 np.random.default_rng(seed))
+            assert inside[0] <= got <= inside[1]
+    assert _monitor_start(replace(spec, start=MonitorStart.AT_ZERO), t, speed, yaw,
+                          np.random.default_rng(0)) == 0.0

@@ -162,6 +162,14 @@ def test_false_alarm_counting_ignores_other_kinds_and_states() -> None:
     assert count_false_alarms(alerts, FaultTruth(3, "B", 0.02, 3.0, 0.0, 9.0)) == 1
 
 
+def test_a_re_emitted_false_alarm_is_one_alarm_but_a_new_confirmation_is_another() -> None:
+    alerts = [rec(1, SUS, 1.0), rec(1, CONF, 1.8, "A", 0.1), rec(1, CONF, 2.5, "A", 0.12),
+              rec(1, CLR, 4.0), rec(1, SUS, 6.0), rec(1, CONF, 6.8, "A", 0.1),
+              rec(2, CONF, 7.0, "B", 0.2)]
+    assert count_false_alarms(alerts) == 3
+    assert count_false_alarms(alerts, merge_reemitted=False) == 4
+
+
 def test_healthy_exposure_counts_only_what_the_monitor_heard() -> None:
     assert healthy_exposure_h(3600.0) == pytest.approx(4.0)
     truth = FaultTruth(1, "A", 0.1, onset_s=1800.0, ramp_s=0.0, end_s=3600.0)
