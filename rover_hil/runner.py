@@ -31,6 +31,7 @@ from emulator.sensors import measure
 from emulator.sim import BatchRoverSim
 from ground_station.baseline import BaselineConfig, batch_residuals
 from ground_station.pipeline import MonitorPipeline
+from protocols.alerts import AlertRecord
 from rover_hil.campaign import DT_S, CampaignConfig, RunSpec, campaign_specs, chunked
 from rover_hil.results import (
     BaselineResult,
@@ -191,7 +192,7 @@ def simulate_chunk(specs: Sequence[RunSpec],
         k += rows
     held_cur = np.zeros((n_samples, n, 4))
     held_spd = np.zeros((n_samples, n, 4))
-    fed: list[tuple[float, float, FrameCounts, tuple]] = []  # type: ignore[type-arg]
+    fed: list[tuple[float, float, FrameCounts, tuple[AlertRecord, ...]]] = []
     status_every = max(1, int(round(STATUS_PERIOD_S / period)))
     for r, spec in enumerate(specs):
         n_r = int(round(spec.duration_s / period)) + 1
