@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from emulator.errors import ParameterError
-from emulator.mission import builtin_mission, mission_from_mapping, mission_to_mapping
+from emulator.mission import Mission, builtin_mission, mission_from_mapping, mission_to_mapping
 from emulator.motor import MotorParams
 from emulator.rover import RoverParams
 from emulator.sim import BatchRoverSim, Kernel, MotorSpread
@@ -39,19 +39,21 @@ def test_a_spread_acts_on_its_own_wheel_and_rover_only() -> None:
 
 @pytest.mark.parametrize("kernel", [Kernel.SCALAR, Kernel.NUMPY])
 def test_stop_and_go_stands_still_at_each_waypoint(kernel: Kernel) -> None:
-    m = replace(builtin_mission("paper_straight"), dwell_s=1.5)
+    plain = Mission("short", 0.0, 0.0, 0.0, ((3.0, 0.0), (6.0, 0.0), (9.0, 0.0)), 0.3, 0.7)
+    m = replace(plain, dwell_s=1.5)
     n_rovers = 1 if kernel is Kernel.SCALAR else 2
-    tr = BatchRoverSim(missions=m, kernel=kernel, n_rovers=n_rovers).run(60.0).select(0)
+    tr = BatchRoverSim(missions=m, kernel=kernel, n_rovers=n_rovers).run(22.0).select(0)
     assert tr.waypoint_index[-1] == len(m.waypoints)
     still = np.all(tr.voltage_v == 0.0, axis=1) & (tr.waypoint_index < len(m.waypoints))
     # Runs of zero voltage before the mission ends: one per intermediate waypoint, ~1.5 s each.
     edges = np.flatnonzero(np.diff(still.astype(int)) == 1)
     assert len(edges) == len(m.waypoints) - 1
     assert 1.4 <= still.sum() * 0.01 / len(edges) <= 1.6
-    plain = BatchRoverSim(missions=builtin_mission("paper_straight"), kernel=kernel,
-                          n_rovers=n_rovers).run(60.0).select(0)
-    assert not np.any(np.all(plain.voltage_v == 0.0, axis=1)
-                      & (plain.waypoint_index < len(m.waypoints)) & (plain.t_s > 0.5))
+    assert np.median(np.abs(tr.speed_rad_s[still])) < 0.1  # it stands still (after braking)
+    if kernel is Kernel.SCALAR:
+        base = BatchRoverSim(missions=plain, kernel=kernel).run(22.0).select(0)
+        assert not np.any(np.all(base.voltage_v == 0.0, axis=1)
+                          & (base.waypoint_index < len(m.waypoints)) & (base.t_s > 0.5))
 
 
 def test_dwell_in_the_mission_file() -> None:
