@@ -11,16 +11,20 @@ monitor:
   ``HistoryConfig(detect_late_publishers=True)`` (plain subscribers get live alerts),
 * per-wheel health on ``rover/<id>/wheel/<n>/health`` every 0.5 s (congestion DROP),
 * the state on ``rover/<id>/state`` (a queryable per watched rover: only the ground station
-  that watches a rover answers for it; the answer adds ``sysid`` and ``member``),
+  that watches a rover answers for it; the answer adds ``sysid``, ``member``,
+  ``watched_since_t`` (sender time of the first frame this member processed) and the
+  rover's batch counters),
 * its liveliness token ``rover/<id>/alive/monitor``,
 * MAVLink, one system id per rover (:func:`~ground_station.fleet_core.assign_sysid`), each
   with its own HEARTBEAT, STATUSTEXT and ESC messages, so MAVProxy or QGroundControl list N
   vehicles on the same UDP port,
 * JSON lines (``--alerts``).
 
-The subscriber's channel is a ring of 4096 samples drained by the main loop (no project code
-in zenoh's threads); if the monitor falls behind, the oldest batches are dropped there and
-show up as lost batches (sequence gaps) in the rover's counters, never silently.
+The subscriber's channel is a ring of 16384 samples drained by the main loop (no project code
+in zenoh's threads); if the monitor falls behind by more than that, the oldest batches are
+dropped there and show up as lost batches (sequence gaps) in the rover's counters, never
+silently. The loss watch of silent rovers runs only when the loop has caught up with the
+channel, so a monitor that is behind does not mistake queued telemetry for silence.
 
 ``--fleet-member NAME`` shares the fleet with other ground stations: the liveliness token
 ``rover-hil/monitor/NAME`` announces it, the member set comes from the liveliness subscriber,
@@ -60,8 +64,8 @@ from protocols.keys import (
 )
 from protocols.zenoh_config import drain_queries, endpoint, undeclare_all
 
-#: samples the batch subscriber holds between two drains
-CHANNEL_CAPACITY = 4096
+#: samples the batch subscriber holds between two drains (about 5 s of 60 rovers)
+CHANNEL_CAPACITY = 16384
 #: batches handled per loop iteration at most before the outputs get a turn
 MAX_BATCHES_PER_ROUND = 512
 #: alert records each rover's AdvancedPublisher keeps for late joiners
@@ -276,6 +280,10 @@ class FleetMonitor:
         body = snapshot_to_dict(rover.snapshot)
         body["sysid"] = rover.sysid
         body["member"] = self.args.fleet_member
+        body["watched_since_t"] = rover.first_frame_t_s
+        body["batches"] = rover.receiver.batches
+        body["lost_batches"] = rover.receiver.lost_batches
+        body["uplink_dropped_batches"] = rover.receiver.uplink_dropped_batches
         from ground_station.zenoh_out import _plain
 
         query.reply(RoverKeys(rover.rover_id).state,
@@ -363,7 +371,9 @@ def run_fleet(args: argparse.Namespace) -> int:
             monitor.poll_members()
             n = monitor.poll_batches(time.monotonic())
             now = time.monotonic()
-            monitor.tick(now)
+            if n < MAX_BATCHES_PER_ROUND:
+                # caught up with the channel: a rover without a batch now is really silent
+                monitor.tick(now)
             if now >= next_report:
                 next_report = now + REPORT_PERIOD_S
                 health = now >= next_health

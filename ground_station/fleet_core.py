@@ -120,6 +120,7 @@ class FleetRover:
     first_rx_s: float | None = None
     last_rx_s: float | None = None
     last_frame_t_s: float | None = None
+    first_frame_t_s: float | None = None
     bad_batches: int = 0
     last_error: str | None = None
 
@@ -134,6 +135,8 @@ class FleetRover:
             if self.last_frame_t_s is not None and t < self.last_frame_t_s:
                 t = self.last_frame_t_s  # never backwards, as on the bus
             self.last_frame_t_s = t
+            if self.first_frame_t_s is None:
+                self.first_frame_t_s = t
             out += self.pipeline.on_frame(t, f.arbitration_id, f.data,
                                           is_extended_id=f.is_extended_id,
                                           is_remote_frame=f.is_remote_frame,

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import signal
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -226,20 +227,27 @@ def test_two_monitors_share_the_fleet_and_take_over_a_dead_one(
                 _ep(router), "--quiet", "--seed", "2")
     session = open_fleet_session(FleetNet(mode="client", connect=(_ep(router),)), "test")
 
+    since: dict[str, float] = {}
+
     def watched() -> dict[str, str]:
         out = {}
         for reply in session.get("rover/*/state", timeout=0.5, target=zenoh.QueryTarget.ALL):
             if reply.ok is not None:
                 body = json.loads(reply.ok.payload.to_string())
                 out[body["rover"]] = body["member"]
+                since[body["rover"]] = body["watched_since_t"]
         return out
 
     try:
         assert wait_for(lambda: watched() == owners, 20.0, poll_s=0.2)
+        t_kill = time.time()
         mons["south"].send_signal(signal.SIGKILL)
         mons["south"].communicate(timeout=10)
-        # every rover watched again within 2 s, by the survivor
-        assert wait_for(lambda: watched() == {r: "north" for r in rovers}, 2.0, poll_s=0.1)
+        # every rover watched again by the survivor, from telemetry sent within 2 s of the
+        # kill (the rovers' own timestamps, same host clock)
+        assert wait_for(lambda: watched() == {r: "north" for r in rovers}, 15.0, poll_s=0.1)
+        taken = [r for r in rovers if owners[r] == "south"]
+        assert all(since[r] - t_kill <= 2.0 for r in taken), (since, t_kill)
         # the survivor re-learns the motors, then a short on a rover of the dead one
         assert wait_for(lambda: _calibrated(session, victim), 10.0, poll_s=0.2)
         inj = run_cli("inject", "--rover", victim, "--wheel", "1", "--model", "B", "--ratio",

@@ -1,0 +1,156 @@
+"""How large a fleet one ``monitor --from zenoh`` process keeps up with.
+
+For each fleet size N, a publisher process sends N rovers' downlink batches (20 ms each, 100 Hz
+per wheel: about 420 frames/s per rover) in real time to a real ``rover-hil monitor --from
+zenoh --mavlink none`` process on loopback, for ``--seconds`` seconds. The telemetry is
+rendered beforehand by the fleet emulator core (8 distinct rovers, replicated to N with their
+own ids and sequence numbers: the detector's cost does not depend on the values), so the
+publisher's own cost is only copying and putting batches. The monitor keeps up when it
+processed every frame sent and lost no batch; its CPU use (user + system over wall time)
+shows how close it is to its limit. Expect the per-frame Python detector (~23 us/frame) to set
+the limit: 420 frames/s x 23 us is about 1 % of a core per rover.
+
+    python benchmarks/bench_fleet.py --sizes 10,40,80,100,120 --seconds 10
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import os
+import re
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import time
+
+TEMPLATES = 8
+PERIOD_S = 0.02
+
+
+def render(seconds: float) -> list[list[bytes]]:
+    """Per template rover, the payload of every 20 ms batch (base time 0, seq 0)."""
+    from emulator.fleet_runtime import FleetEmulatorCore, rover_ids
+    from emulator.mission import resolve_mission
+    from protocols.downlink import Batch, Frame, encode_batch
+
+    core = FleetEmulatorCore(rover_ids(TEMPLATES), resolve_mission("patrol"), seed=0)
+    slots: list[list[bytes]] = [[] for _ in range(TEMPLATES)]
+    n_slots = int(round(seconds / PERIOD_S))
+    for k in range(n_slots):
+        pairs = core.advance_to((k + 1) * PERIOD_S)
+        per: dict[int, list[Frame]] = {i: [] for i in range(TEMPLATES)}
+        for i, f in pairs:
+            per[i].append(Frame(round(f.t_s * 1e6), f.arbitration_id, f.data))
+        for i in range(TEMPLATES):
+            slots[i].append(encode_batch(Batch(0, tuple(per[i]))))
+    return slots
+
+
+def publish(port: int, n: int, slots: list[list[bytes]], start_wall: float,
+            sent: mp.Value) -> None:  # type: ignore[valid-type]
+    import zenoh
+
+    from protocols.fleet_net import FleetNet, open_fleet_session
+
+    session = open_fleet_session(FleetNet(connect=(f"tcp/127.0.0.1:{port}",)), "publisher")
+    pubs = [session.declare_publisher(f"rover/bench{r + 1}/can",
+                                      congestion_control=zenoh.CongestionControl.BLOCK,
+                                      reliability=zenoh.Reliability.RELIABLE)
+            for r in range(n)]
+    while time.time() < start_wall:
+        time.sleep(0.001)
+    t0_us = int(start_wall * 1e6)
+    frames = 0
+    for k in range(len(slots[0])):
+        due = start_wall + (k + 1) * PERIOD_S
+        delay = due - time.time()
+        if delay > 0:
+            time.sleep(delay)
+        for r, pub in enumerate(pubs):
+            payload = bytearray(slots[r % TEMPLATES][k])
+            base_us = struct.unpack_from("<Q", payload, 16)[0]
+            struct.pack_into("<I", payload, 4, k)
+            struct.pack_into("<Q", payload, 16, t0_us + base_us)
+            frames += struct.unpack_from("<H", payload, 2)[0]
+            pub.put(bytes(payload))
+    sent.value = frames
+    time.sleep(0.5)
+    for pub in pubs:
+        pub.undeclare()
+    session.close()
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far (Linux /proc)."""
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def run_size(n: int, seconds: float, slots: list[list[bytes]]) -> dict[str, float]:
+    port = free_port()
+    mon = subprocess.Popen([sys.executable, "-m", "rover_hil", "monitor", "--from", "zenoh",
+                            "--zenoh-port", str(port), "--mavlink", "none"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                           env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    time.sleep(3.0)  # the monitor imports and opens its session
+    sent = mp.Value("q", 0)
+    start_wall = time.time() + 1.0
+    pub = mp.get_context("fork").Process(target=publish,
+                                         args=(port, n, slots, start_wall, sent))
+    pub.start()
+    while time.time() < start_wall:
+        time.sleep(0.001)
+    cpu0, t0 = cpu_s(mon.pid), time.monotonic()
+    pub.join(seconds + 60)
+    time.sleep(2.0)  # let the monitor drain what is in flight
+    cpu1, t1 = cpu_s(mon.pid), time.monotonic()
+    mon.send_signal(signal.SIGINT)
+    _, err = mon.communicate(timeout=60)
+    found = list(re.finditer(r"fleet: (\d+) rovers .*?; (\d+) frames, (\d+) batches, "
+                             r"(\d+) lost", err))
+    m = found[-1] if found else None  # the final summary
+    if m is None:
+        raise SystemExit(f"no summary from the monitor:\n{err}")
+    return {"rovers": n, "seen": int(m.group(1)), "sent": int(sent.value),
+            "processed": int(m.group(2)), "lost_batches": int(m.group(4)),
+            "cpu": (cpu1 - cpu0) / (t1 - t0), "cpu_s": cpu1 - cpu0}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", default="10,40,80,100,120")
+    parser.add_argument("--seconds", type=float, default=10.0)
+    args = parser.parse_args(argv)
+    sizes = [int(s) for s in args.sizes.split(",")]
+    t = time.perf_counter()
+    slots = render(args.seconds)
+    print(f"rendered {TEMPLATES} rovers x {args.seconds:g} s in {time.perf_counter() - t:.1f} s",
+          flush=True)
+    print(f"{'rovers':>6} {'frames/s':>9} {'sent':>8} {'processed':>9} {'lost':>5} "
+          f"{'monitor CPU':>11} {'us/frame':>8} {'keeps up':>8}")
+    for n in sizes:
+        r = run_size(n, args.seconds, slots)
+        ok = r["processed"] == r["sent"] and r["lost_batches"] == 0 and r["seen"] == n
+        print(f"{n:>6} {r['sent'] / args.seconds:>9.0f} {r['sent']:>8} {r['processed']:>9} "
+              f"{r['lost_batches']:>5} {r['cpu'] * 100:>10.0f}% "
+              f"{r['cpu_s'] / max(r['processed'], 1) * 1e6:>8.1f} {'yes' if ok else 'no':>8}",
+              flush=True)
+    print("us/frame: monitor CPU seconds (all its threads, zenoh included) per frame "
+          "processed; one core keeps up with about 1e6 / (us/frame x 420) rovers. 'monitor "
+          "CPU' is its share of one core over the run: below 100 % while falling behind means "
+          "other load took the rest.")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
