@@ -261,3 +261,53 @@ def test_two_monitors_share_the_fleet_and_take_over_a_dead_one(
     assert not _records(files["south"]) or all(r.rover != victim or r.kind is not
                                                AlertKind.SHORT_CIRCUIT
                                                for r in _records(files["south"]))
+
+
+def test_router_admits_only_clients_with_a_listed_password(tmp_path: Path,
+                                                           procs: Processes) -> None:
+    from protocols.zenoh_config import UserPassword
+
+    port = free_tcp_port()
+    users = tmp_path / "users.txt"
+    users.write_text("rover:s3cret\nground:0ther\n")
+    router = procs.start("router", "--zenoh-listen", _ep(port), "--zenoh-users", str(users),
+                         "--quiet")
+
+    def client(user: str, password: str) -> Any:
+        net = FleetNet(mode="client", connect=(_ep(port),), auth=UserPassword(user, password))
+        return open_fleet_session(net, user)
+
+    ground = client("ground", "0ther")
+    got: list[bytes] = []
+    intruder_got: list[bytes] = []
+    try:
+        ground.declare_subscriber("rover/*/can", lambda s: got.append(s.payload.to_bytes()))
+        rover = client("rover", "s3cret")
+        try:
+            assert wait_for(lambda: (rover.put("rover/r1/can", b"ok") or bool(got)), 10.0)
+        finally:
+            rover.close()
+        # a wrong password opens a session that never gets data, nor delivers any
+        try:
+            intruder = client("rover", "guess")
+        except Exception:  # zenoh may also refuse to open it outright
+            intruder = None
+        if intruder is not None:
+            try:
+                intruder.declare_subscriber("rover/*/can",
+                                            lambda s: intruder_got.append(s.payload.to_bytes()))
+                for _ in range(20):
+                    intruder.put("rover/r1/can", b"forged")
+                late = client("rover", "s3cret")
+                try:
+                    assert wait_for(lambda: (late.put("rover/r1/can", b"again") or
+                                             b"again" in got), 10.0)
+                finally:
+                    late.close()
+            finally:
+                intruder.close()
+    finally:
+        ground.close()
+    assert b"forged" not in got and intruder_got == []
+    rc, _, err = procs.stop(router)
+    assert rc == 0, err

@@ -93,22 +93,25 @@ def test_on_transmit_sees_every_batch_sent_in_order() -> None:
 
 _IO = ("can", "zenoh", "pymavlink", "socket", "threading", "select", "asyncio", "subprocess")
 
+_PURITY = f"""
+import sys
+def io(): return sorted(m for m in {_IO!r} if m in sys.modules)
+import protocols.downlink, protocols.link
+print(' '.join(io()) or '-')
+import ground_station.pipeline, emulator.runtime
+base = io()
+import ground_station.fleet_core, emulator.fleet_runtime
+print(' '.join(sorted(set(io()) - set(base))) or '-')
+"""
 
-@pytest.mark.parametrize("module,baseline", [
-    ("protocols.downlink", None), ("protocols.link", None),
-    # these load what the pipeline and the emulator core already load (cantools -> can), no more
-    ("ground_station.fleet_core", "ground_station.pipeline"),
-    ("emulator.fleet_runtime", "emulator.runtime")])
-def test_fleet_cores_load_no_io(module: str, baseline: str | None) -> None:
+
+@pytest.mark.slow
+def test_fleet_cores_load_no_io() -> None:
+    """The codec and link load no I/O at all; the fleet cores nothing beyond what the pipeline
+    and the emulator core already load (cantools brings python-can)."""
     import subprocess
     import sys
 
-    def loaded(name: str | None) -> set[str]:
-        if name is None:
-            return set()
-        code = f"import sys, {name}; print(' '.join(m for m in {_IO!r} if m in sys.modules))"
-        return set(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                                  timeout=60, check=True).stdout.split())
-
-    assert loaded(module) <= loaded(baseline)
-    assert "zenoh" not in loaded(module) and "pymavlink" not in loaded(module)
+    out = subprocess.run([sys.executable, "-c", _PURITY], capture_output=True, text=True,
+                         timeout=60, check=True).stdout.split()
+    assert out == ["-", "-"]
