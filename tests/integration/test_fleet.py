@@ -112,13 +112,14 @@ def test_uplink_batches_a_bus_with_the_sender_timestamps(ports: Ports, procs: Pr
     assert 6 <= sizes[len(sizes) // 2] <= 10
 
 
-def test_link_cap_drops_whole_batches_oldest_first_and_marks_them(procs: Processes) -> None:
+def test_link_cap_drops_whole_batches_oldest_first_and_marks_them(ports: Ports,
+                                                                  procs: Processes) -> None:
     listen = free_tcp_port()
     session = open_fleet_session(FleetNet(listen=(_ep(listen),)), "test")
     try:
         sink = BatchSink(session, "rover/rover1/can")
         # ~170 bytes per 20 ms batch = ~68 kbit/s offered on a 24 kbit/s link
-        emu = procs.start("emulate", "--uplink", "--no-control", "--quiet",
+        emu = procs.start("emulate", *ports.bus_args(), "--uplink", "--no-control", "--quiet",
                           "--zenoh-connect", _ep(listen), "--link",
                           "latency=30ms,jitter=5ms,rate=24kbit,queue=100ms",
                           "--link-seed", "5")
