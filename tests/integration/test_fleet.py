@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import signal
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -111,13 +112,14 @@ def test_uplink_batches_a_bus_with_the_sender_timestamps(ports: Ports, procs: Pr
     assert 6 <= sizes[len(sizes) // 2] <= 10
 
 
-def test_link_cap_drops_whole_batches_oldest_first_and_marks_them(procs: Processes) -> None:
+def test_link_cap_drops_whole_batches_oldest_first_and_marks_them(ports: Ports,
+                                                                  procs: Processes) -> None:
     listen = free_tcp_port()
     session = open_fleet_session(FleetNet(listen=(_ep(listen),)), "test")
     try:
         sink = BatchSink(session, "rover/rover1/can")
         # ~170 bytes per 20 ms batch = ~68 kbit/s offered on a 24 kbit/s link
-        emu = procs.start("emulate", "--uplink", "--no-control", "--quiet",
+        emu = procs.start("emulate", *ports.bus_args(), "--uplink", "--no-control", "--quiet",
                           "--zenoh-connect", _ep(listen), "--link",
                           "latency=30ms,jitter=5ms,rate=24kbit,queue=100ms",
                           "--link-seed", "5")
@@ -226,20 +228,27 @@ def test_two_monitors_share_the_fleet_and_take_over_a_dead_one(
                 _ep(router), "--quiet", "--seed", "2")
     session = open_fleet_session(FleetNet(mode="client", connect=(_ep(router),)), "test")
 
+    since: dict[str, float] = {}
+
     def watched() -> dict[str, str]:
         out = {}
         for reply in session.get("rover/*/state", timeout=0.5, target=zenoh.QueryTarget.ALL):
             if reply.ok is not None:
                 body = json.loads(reply.ok.payload.to_string())
                 out[body["rover"]] = body["member"]
+                since[body["rover"]] = body["watched_since_t"]
         return out
 
     try:
         assert wait_for(lambda: watched() == owners, 20.0, poll_s=0.2)
+        t_kill = time.time()
         mons["south"].send_signal(signal.SIGKILL)
         mons["south"].communicate(timeout=10)
-        # every rover watched again within 2 s, by the survivor
-        assert wait_for(lambda: watched() == {r: "north" for r in rovers}, 2.0, poll_s=0.1)
+        # every rover watched again by the survivor, from telemetry sent within 2 s of the
+        # kill (the rovers' own timestamps, same host clock)
+        assert wait_for(lambda: watched() == {r: "north" for r in rovers}, 15.0, poll_s=0.1)
+        taken = [r for r in rovers if owners[r] == "south"]
+        assert all(since[r] - t_kill <= 2.0 for r in taken), (since, t_kill)
         # the survivor re-learns the motors, then a short on a rover of the dead one
         assert wait_for(lambda: _calibrated(session, victim), 10.0, poll_s=0.2)
         inj = run_cli("inject", "--rover", victim, "--wheel", "1", "--model", "B", "--ratio",
@@ -253,3 +262,53 @@ def test_two_monitors_share_the_fleet_and_take_over_a_dead_one(
     assert not _records(files["south"]) or all(r.rover != victim or r.kind is not
                                                AlertKind.SHORT_CIRCUIT
                                                for r in _records(files["south"]))
+
+
+def test_router_admits_only_clients_with_a_listed_password(tmp_path: Path,
+                                                           procs: Processes) -> None:
+    from protocols.zenoh_config import UserPassword
+
+    port = free_tcp_port()
+    users = tmp_path / "users.txt"
+    users.write_text("rover:s3cret\nground:0ther\n")
+    router = procs.start("router", "--zenoh-listen", _ep(port), "--zenoh-users", str(users),
+                         "--quiet")
+
+    def client(user: str, password: str) -> Any:
+        net = FleetNet(mode="client", connect=(_ep(port),), auth=UserPassword(user, password))
+        return open_fleet_session(net, user)
+
+    ground = client("ground", "0ther")
+    got: list[bytes] = []
+    intruder_got: list[bytes] = []
+    try:
+        ground.declare_subscriber("rover/*/can", lambda s: got.append(s.payload.to_bytes()))
+        rover = client("rover", "s3cret")
+        try:
+            assert wait_for(lambda: (rover.put("rover/r1/can", b"ok") or bool(got)), 10.0)
+        finally:
+            rover.close()
+        # a wrong password opens a session that never gets data, nor delivers any
+        try:
+            intruder = client("rover", "guess")
+        except Exception:  # zenoh may also refuse to open it outright
+            intruder = None
+        if intruder is not None:
+            try:
+                intruder.declare_subscriber("rover/*/can",
+                                            lambda s: intruder_got.append(s.payload.to_bytes()))
+                for _ in range(20):
+                    intruder.put("rover/r1/can", b"forged")
+                late = client("rover", "s3cret")
+                try:
+                    assert wait_for(lambda: (late.put("rover/r1/can", b"again") or
+                                             b"again" in got), 10.0)
+                finally:
+                    late.close()
+            finally:
+                intruder.close()
+    finally:
+        ground.close()
+    assert b"forged" not in got and intruder_got == []
+    rc, _, err = procs.stop(router)
+    assert rc == 0, err
