@@ -15,7 +15,9 @@ one hog).
 from __future__ import annotations
 
 import argparse
+import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -56,19 +58,32 @@ def failures(output: str) -> list[str]:
 
 
 def run_suite(pytest_args: list[str], log: Path) -> tuple[bool, float, str]:
-    """One full suite run; returns (green, wall time in s, its output)."""
+    """One full suite run; returns (green, wall time in s, its output).
+
+    The run gets a process group of its own, so that on a timeout or an interrupt the
+    processes its tests started go with it.
+    """
     argv = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-rfE", *pytest_args]
     start = time.monotonic()
-    try:
-        done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True,
-                              timeout=RUN_TIMEOUT_S)
-        output, green = done.stdout + done.stderr, done.returncode == 0
-    except subprocess.TimeoutExpired as exc:
-        partial = exc.stdout if isinstance(exc.stdout, str) else ""
-        output, green = partial + f"\nkilled after {RUN_TIMEOUT_S:g} s\n", False
+    with subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                          text=True, start_new_session=True) as run:
+        try:
+            output, _ = run.communicate(timeout=RUN_TIMEOUT_S)
+            green = run.returncode == 0
+        except subprocess.TimeoutExpired:
+            os.killpg(run.pid, signal.SIGKILL)
+            output, _ = run.communicate()
+            output, green = output + f"\nkilled after {RUN_TIMEOUT_S:g} s\n", False
+        except BaseException:
+            os.killpg(run.pid, signal.SIGKILL)
+            raise
     wall_s = time.monotonic() - start
     log.write_text(output)
     return green, wall_s, output
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,6 +98,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.runs < 1 or args.hogs < 0:
         parser.error("--runs must be >= 1 and --hogs >= 0")
     args.out.mkdir(parents=True, exist_ok=True)
+    # Stop cleanly (hogs and the current run killed) on SIGINT or SIGTERM, even when started
+    # in the background, where SIGINT would otherwise be ignored.
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _interrupt)
     green_runs = 0
     print(f"{args.runs} runs of python -m pytest {' '.join(args.pytest_args)} beside "
           f"{args.hogs} CPU hog(s); logs in {args.out}", flush=True)

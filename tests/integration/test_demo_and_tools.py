@@ -69,27 +69,27 @@ def test_can_logger_and_cantools_read_the_emulator(tmp_path: Path, ports: Ports,
     procs.procs.append(logger)  # type: ignore[arg-type]
     assert wait_for(lambda: log.exists(), 20.0)
     emu = procs.start("emulate", *ports.bus_args(), "--zenoh-port", str(ports.emulator_zenoh),
-                      "--duration", "6", "--quiet")
-    assert emu.wait(60) == 0
+                      "--duration", "6")
+    _, err = emu.communicate(timeout=90)  # it ends by itself after 6 simulated seconds
+    assert emu.returncode == 0, err
+    # 100 Hz per wheel, in simulated time (the receive times depend on the machine's load).
+    assert "2400 telemetry frames" in err, err[-300:]
     logger.send_signal(signal.SIGINT)
     logger.wait(20)
     lines = [ln for ln in log.read_text().splitlines() if ln.strip()]
     motor = [ln for ln in lines if ln.split()[2][:3] in ("201", "202", "203", "204")]
-    assert len(motor) > 4 * 500
 
-    # Independent decoder: every frame valid, counters continuous, 100 Hz within 2 %.
-    by_id: dict[int, list[tuple[float, int]]] = {}
+    # Independent decoder: every frame valid, each wheel's counters continuous. The logger
+    # was on the bus before the first frame; SIGINT may cut the last frames it had queued.
+    by_id: dict[int, list[int]] = {}
     for ln in motor:
-        t, ident, counter, *_ = _independent_decode(ln)
-        by_id.setdefault(ident, []).append((t, counter))
-    for ident, seq in by_id.items():
-        counters = [c for _, c in seq]
+        _, ident, counter, *_ = _independent_decode(ln)
+        by_id.setdefault(ident, []).append(counter)
+    assert sorted(by_id) == [0x201, 0x202, 0x203, 0x204]
+    for ident, counters in by_id.items():
+        assert 500 <= len(counters) <= 600, (hex(ident), len(counters))
+        assert counters[0] == 0, hex(ident)  # from the very first frame
         assert all((b - a) % 16 == 1 for a, b in zip(counters, counters[1:])), hex(ident)
-        # Rate over the steady middle of the run (the ends depend on process start-up).
-        times = [t for t, _ in seq]
-        mid = [t for t in times if times[0] + 1.0 <= t <= times[-1] - 1.0]
-        rate = (len(mid) - 1) / (mid[-1] - mid[0])
-        assert rate == pytest.approx(100.0, rel=0.02), (hex(ident), rate)
 
     # cantools on our DBC decodes the same values.
     decoded = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line",
