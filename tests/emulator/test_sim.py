@@ -182,11 +182,16 @@ def test_healthy_cruise_voltage_leaves_headroom() -> None:
     assert np.mean(tr.surge_m_s[-300:]) == pytest.approx(0.7, rel=0.01)
 
 
+#: a rover that has not reached its first waypoint within this much simulated time never will
+FIRST_WAYPOINT_LIMIT_S = 120.0
+
+
 def test_fault_armed_at_the_first_waypoint_strikes_when_it_is_reached() -> None:
     sim = RoverSim(mission=SHORT)
     sim.arm_fault(ShortCircuitFault(1, FaultModel.B, 0.3), at_waypoint=1)
     assert sim.faults == ()
     while sim.waypoint_index < 1:
+        assert sim.t_s < FIRST_WAYPOINT_LIMIT_S, "the first waypoint was never reached"
         current_before = sim.current_a[0]
         sim.step()
     reached_at = sim.t_s
@@ -201,6 +206,7 @@ def test_armed_fault_keeps_its_relative_schedule() -> None:
     sim = RoverSim(mission=SHORT)
     sim.arm_fault(ShortCircuitFault(2, FaultModel.A, 0.2, Schedule(onset_s=0.5, end_s=1.0)), 1)
     while sim.waypoint_index < 1:
+        assert sim.t_s < FIRST_WAYPOINT_LIMIT_S, "the first waypoint was never reached"
         sim.step()
     (fault,) = sim.faults
     t0 = sim.t_s - sim.dt_s

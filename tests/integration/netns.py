@@ -38,6 +38,8 @@ LEAK_IF = "leak0"
 SINK_IF = "sink0"
 _counter = itertools.count()
 _COMMAND_TIMEOUT_S = 20.0
+#: tries to read the counters twice in a row unchanged (:meth:`PrivateNetns.counters`)
+_CONSISTENT_READS = 50
 
 
 class NetnsUnavailable(RuntimeError):
@@ -161,8 +163,7 @@ class PrivateNetns:
         """Put this before a command line to run it inside the namespace."""
         return ["ip", "netns", "exec", self.name]
 
-    def counters(self) -> dict[str, tuple[int, int]]:
-        """:func:`parse_counters` of the namespace, read from inside it."""
+    def _read_counters(self) -> dict[str, tuple[int, int]]:
         script = ('cat /proc/net/dev; for f in /proc/net/dev_snmp6/*; do '
                   'echo "@@ ${f##*/}"; cat "$f"; done')
         text = _run(*self.prefix(), "sh", "-c", script)
@@ -172,6 +173,22 @@ class PrivateNetns:
             name, _, body = block.partition("\n")
             snmp6[name.strip()] = body
         return parse_counters(dev, snmp6)
+
+    def counters(self) -> dict[str, tuple[int, int]]:
+        """:func:`parse_counters` of the namespace, read from inside it, consistently.
+
+        The packet and the ICMPv6 counters are two files read one after the other: a kernel
+        MLD report sent between the two reads would be in one and not in the other, and the
+        difference would be off by one. So read until two reads in a row agree (the reports
+        come about a second apart, a read takes milliseconds).
+        """
+        previous = self._read_counters()
+        for _ in range(_CONSISTENT_READS):
+            current = self._read_counters()
+            if current == previous:
+                return current
+            previous = current
+        raise AssertionError(f"the counters of {self.name} never held still")
 
     def off_loopback_packets(self) -> int:
         """Packets sent so far on every interface but ``lo``, the kernel's ICMPv6 aside."""
