@@ -138,9 +138,9 @@ class PrivateNetns:
             _run("ip", "netns", "add", name)
             self._made.append(name)
         # Before the veth exists, so that it inherits them: no DAD, no router solicitation.
-        _run("ip", "netns", "exec", a, "sysctl", "-q", "-w",
-             "net.ipv6.conf.default.accept_ra=0", "net.ipv6.conf.default.dad_transmits=0",
-             "net.ipv6.conf.default.router_solicitations=0")
+        _run("ip", "netns", "exec", a, "sh", "-c",
+             "for k in accept_ra dad_transmits router_solicitations; do "
+             "echo 0 > /proc/sys/net/ipv6/conf/default/$k || exit 1; done")
         _run("ip", "-n", a, "link", "set", "lo", "up")
         _run("ip", "-n", a, "link", "add", LEAK_IF, "type", "veth", "peer", "name", SINK_IF,
              "netns", b)
