@@ -105,14 +105,20 @@ def main(argv: list[str] | None = None) -> int:
     green_runs = 0
     print(f"{args.runs} runs of python -m pytest {' '.join(args.pytest_args)} beside "
           f"{args.hogs} CPU hog(s); logs in {args.out}", flush=True)
-    with cpu_hogs(args.hogs):
-        for i in range(1, args.runs + 1):
-            green, wall_s, output = run_suite(args.pytest_args, args.out / f"run-{i}.log")
-            green_runs += green
-            print(f"run {i}/{args.runs}: {'PASS' if green else 'FAIL'} ({wall_s:.0f} s) "
-                  f"{summary_line(output)}", flush=True)
-            for line in failures(output):
-                print(f"    {line}", flush=True)
+    done_runs = 0
+    try:
+        with cpu_hogs(args.hogs):
+            for i in range(1, args.runs + 1):
+                green, wall_s, output = run_suite(args.pytest_args, args.out / f"run-{i}.log")
+                green_runs += green
+                done_runs = i
+                print(f"run {i}/{args.runs}: {'PASS' if green else 'FAIL'} ({wall_s:.0f} s) "
+                      f"{summary_line(output)}", flush=True)
+                for line in failures(output):
+                    print(f"    {line}", flush=True)
+    except KeyboardInterrupt as exc:
+        print(f"interrupted ({exc}) after {done_runs} runs: {green_runs}/{done_runs} green")
+        return 130
     print(f"{green_runs}/{args.runs} green")
     return 0 if green_runs == args.runs else 1
 
