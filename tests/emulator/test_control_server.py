@@ -336,7 +336,7 @@ def test_default_timeout_is_two_and_a_half_seconds() -> None:
     assert args.zenoh_port == 7450 and args.rover == "rover1"
 
 
-def test_no_emulator_is_said_within_the_timeout(capsys: pytest.CaptureFixture[str]) -> None:
+def test_no_emulator_is_said_in_one_line(capsys: pytest.CaptureFixture[str]) -> None:
     port = free_port()
     code, out, err = run_cli(capsys, "status", "--zenoh-port", str(port), "--timeout", "0.3")
     assert code == 3 and out == ""
