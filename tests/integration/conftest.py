@@ -94,7 +94,7 @@ class Processes:
             p.send_signal(sig)
         out, err = p.communicate(timeout=timeout)
         early = self._stderr_read.pop(p.pid, b"").decode(errors="replace")
-        return p.returncode, out, early + err
+        return p.returncode, out or "", early + (err or "")
 
     def close(self) -> None:
         for p in self.procs:
