@@ -348,7 +348,7 @@ class RoverFdi:
             model=None if model is None or not named else model.value,
             ratio=ratio if named else None,
             detail=lambda: _short_detail(verdict, log_odds, ws.torque_llr, nominal,
-                                         ws.estimator),
+                                         ws.estimator, pattern, duty),
             pattern=pattern if named else None,
             duty=duty if named else None,
         )
@@ -608,7 +608,8 @@ class RoverFdi:
 
 
 def _short_detail(v: WheelVerdict, log_odds: float, torque_llr: float | None,
-                  nominal: Assessment | None, estimator: MotorEstimator) -> str:
+                  nominal: Assessment | None, estimator: MotorEstimator,
+                  pattern: str | None = None, duty: float | None = None) -> str:
     torque = "" if torque_llr is None else f" (torque balance {-torque_llr:+.1f})"
     e = estimator.estimate
     text = (
@@ -618,6 +619,8 @@ def _short_detail(v: WheelVerdict, log_odds: float, torque_llr: float | None,
         f"{' at reference temperature' if e.temperature_known else ''}, "
         f"Ke {e.emf_constant_v_s_rad:.4f}+-{e.emf_sigma_v_s_rad:.4f} V s/rad"
     )
+    if pattern == "intermittent" and duty is not None:
+        text += f"; intermittent, shorted {duty:.0%} of the time (delta while shorted)"
     if nominal is not None and nominal.ratio_sigma is not None:
         text += f"; outside the nominal band, delta +-{nominal.ratio_sigma:.3f}"
         if nominal.ambient_bound and nominal.model is ShortModel.A:
