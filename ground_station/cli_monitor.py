@@ -25,7 +25,7 @@ from typing import IO, Any
 
 from ground_station.errors import GroundStationError
 from ground_station.fdi import RoverSnapshot, WheelSnapshot
-from ground_station.pipeline import MonitorPipeline
+from ground_station.pipeline import MonitorPipeline, plain_counts
 from protocols.alerts import AlertKind, AlertRecord, AlertState, to_json
 from protocols.keys import DEFAULT_ROVER_ID, check_rover_id
 
@@ -279,7 +279,8 @@ def run(args: argparse.Namespace) -> int:
     bus = None
     recorder: Recorder | None = None
     sinks: AlertSinks | None = None
-    view = _View(args.quiet)
+    where = " ".join(str(x) for x in (args.interface, args.channel) if x) or "the bus"
+    view = _View(args.quiet, where)
     stats = ReceiveStats()
     try:
         sinks = AlertSinks(args, lambda: snapshot_to_dict(pipeline.fdi.snapshot()))
@@ -322,6 +323,8 @@ def run(args: argparse.Namespace) -> int:
                     pipeline, failure, t_fail if t_fail is not None else time.time()))
             for record in records:
                 sinks.alert(record)
+                if view.t0_s is None:
+                    view.t0_s = pipeline.first_frame_t_s
                 view.alert(record)
             now = time.monotonic()
             if now >= next_report:
@@ -374,18 +377,22 @@ def _summary(pipeline: MonitorPipeline, stats: Any) -> str:
     if malformed:
         parts.append(f"{malformed} malformed datagrams")
     for name, counts in pipeline.summary_rows():
-        parts.append(f"{name}: " + " ".join(f"{k}={v}" for k, v in sorted(counts.items())))
+        parts.append(f"{name}: " + plain_counts(counts))
     return "; ".join(parts)
 
 
 class _View:
     """The live view: a rich table on a terminal, a line every few seconds otherwise."""
 
-    def __init__(self, quiet: bool) -> None:
+    def __init__(self, quiet: bool, where: str = "the bus") -> None:
         self.quiet = quiet
+        self.where = where
         self.live: Any = None
         self._last_line = 0.0
         self._recent: list[str] = []
+        self._said_waiting = False
+        #: Human output counts time from the first frame; JSON keeps the frames' own times.
+        self.t0_s: float | None = None
         if quiet:
             return
         from rich.console import Console
@@ -400,7 +407,8 @@ class _View:
     def alert(self, record: AlertRecord) -> None:
         if self.quiet:
             return
-        line = f"t={record.t:.3f}  {record.headline()}"
+        t0 = self.t0_s if self.t0_s is not None else record.t
+        line = f"+{record.t - t0:.3f} s  {record.headline()}"
         self._recent = (self._recent + [line])[-6:]
         if self.live is None:
             print(f"alert: {line}", file=sys.stderr, flush=True)
@@ -408,6 +416,10 @@ class _View:
     def update(self, snap: RoverSnapshot, pipeline: MonitorPipeline, stats: Any) -> None:
         if self.quiet:
             return
+        if pipeline.counts.frames == 0 and not self._said_waiting:
+            self._said_waiting = True
+            print(f"monitor: waiting for telemetry on {self.where} ...", file=sys.stderr,
+                  flush=True)
         if self.live is not None:
             self.live.update(self._table(snap, pipeline))
             return
@@ -423,7 +435,10 @@ class _View:
         from rich.console import Group
         from rich.table import Table
 
-        table = Table(title=f"rover-hil monitor: {snap.rover}, {pipeline.counts.frames} frames")
+        title = (f"rover-hil monitor: {snap.rover}, {pipeline.counts.frames} frames"
+                 if pipeline.counts.frames else
+                 f"rover-hil monitor: {snap.rover}, waiting for telemetry on {self.where}")
+        table = Table(title=title)
         for col in ("wheel", "current A", "speed rad/s", "voltage V", "residual V",
                     "statistic", "R ohm", "Ke V s/rad", "state", "model", "delta"):
             table.add_column(col, justify="right")

@@ -41,7 +41,7 @@ from ground_station.logread import (
     check_log_path,
 )
 from ground_station.motor_file import add_motor_argument, fdi_config
-from ground_station.pipeline import MonitorPipeline, Observer
+from ground_station.pipeline import MonitorPipeline, Observer, plain_counts
 from protocols.alerts import AlertRecord, to_json
 from protocols.keys import DEFAULT_ROVER_ID, check_rover_id
 
@@ -256,10 +256,12 @@ def _print_summary(path: Path, result: ReplayResult, out: IO[str]) -> None:
     print("  frames: " + ", ".join(f"{report.kinds[kind]} {kind.value}" for kind in FrameKind),
           file=out)
     for name, counts in p.summary_rows():
-        print(f"  {name}: " + " ".join(f"{k}={v}" for k, v in sorted(counts.items())),
+        print(f"  {name}: " + plain_counts(counts),
               file=out)
     for record in result.alerts:
-        print(f"  t={record.t:.3f}  {record.headline()}", file=out)
+        t0 = result.pipeline.first_frame_t_s
+        rel = record.t - (t0 if t0 is not None else record.t)
+        print(f"  +{rel:.3f} s  {record.headline()}", file=out)
     if report.skipped:
         print("  lines python-can skips: " + ", ".join(
             f"{n} x {reason}" for reason, n in report.skipped.most_common()), file=out)

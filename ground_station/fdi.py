@@ -502,7 +502,7 @@ class RoverFdi:
                 if silent:
                     ws.silent = True
                 rec = ws.lost.update(
-                    t_s, silent, detail=f"no frame since t={ws.t_last:.3f} s" if silent else ""
+                    t_s, silent, detail=f"no frame for {t_s - ws.t_last:.2f} s" if silent else ""
                 )
                 if rec is not None:
                     out.append(rec)

@@ -87,6 +87,8 @@ class MonitorPipeline:
         self.status: EmulatorStatus | None = None
         self.pose: RoverPose | None = None
         self.last_frame_t_s: float | None = None
+        #: Telemetry time of the first frame (human output counts from it).
+        self.first_frame_t_s: float | None = None
         self._next_tick_s = -float("inf")
 
     def on_frame(self, t_s: float, arbitration_id: int, data: bytes | bytearray | memoryview,
@@ -116,6 +118,8 @@ class MonitorPipeline:
             out += self.fdi.on_corrupt(t, wheel or None)
         if self.last_frame_t_s is None or t > self.last_frame_t_s:
             self.last_frame_t_s = t
+        if self.first_frame_t_s is None:
+            self.first_frame_t_s = t
         if t >= self._next_tick_s:
             out += self.fdi.on_tick(t)
             self._next_tick_s = t + TICK_PERIOD_S
@@ -158,6 +162,8 @@ class MonitorPipeline:
             self.pose = sample
         if self.last_frame_t_s is None or t > self.last_frame_t_s:
             self.last_frame_t_s = t
+        if self.first_frame_t_s is None:
+            self.first_frame_t_s = t
         if t >= self._next_tick_s:
             out += self.fdi.on_tick(t)
             self._next_tick_s = t + TICK_PERIOD_S
@@ -192,3 +198,19 @@ class MonitorPipeline:
             if counts:
                 rows.append((f"wheel {wheel}" if wheel else "other", counts))
         return rows
+
+
+#: The checker's verdicts in plain words, for printed summaries (JSON keeps the names).
+PLAIN_WORDS: dict[str, str] = {
+    "initial": "first", "ok": "good", "ok_some_lost": "good after a gap",
+    "repeated": "repeated (dropped)", "wrong_sequence": "out of order (dropped)",
+    "bad_crc": "bad CRC", "wrong_length": "wrong length", "bad_format": "malformed",
+    "unknown_id": "not rover-hil frames", "lost": "lost",
+}
+
+
+def plain_counts(counts: dict[str, int]) -> str:
+    """``{"ok": 4964, "repeated": 3}`` as ``4964 good, 3 repeated (dropped)``."""
+    order = list(PLAIN_WORDS)
+    keys = sorted(counts, key=lambda k: (order.index(k) if k in order else len(order), k))
+    return ", ".join(f"{counts[k]} {PLAIN_WORDS.get(k, k)}" for k in keys)

@@ -165,7 +165,7 @@ def test_monitor_counts_bad_frames_and_never_dies(tmp_path: Path, ports: Ports,
     assert rc == 0, err
     assert "Traceback" not in err
     summary = err.strip().splitlines()[-1]
-    assert "bad_crc=300" in summary and "wrong_length=30" in summary
+    assert "300 bad CRC" in summary and "30 wrong length" in summary
     assert "malformed datagrams" in summary
     records = [json.loads(line) for line in alerts.read_text().splitlines()]
     corrupt = [r for r in records if r["kind"] == "telemetry_corrupt"]
