@@ -51,9 +51,7 @@ from ground_station.mavlink_transport import (
     LoopbackError,
     MavlinkOutput,
     MavlinkOutputError,
-    add_arguments,
     check_url,
-    output_from_args,
 )
 
 __all__ = [
@@ -63,6 +61,6 @@ __all__ = [
     "MAVLink_esc_info_message", "MAVLink_esc_status_message",
     "MAVLink_esc_telemetry_1_to_4_message", "MavlinkOutput", "MavlinkOutputError",
     "MavlinkReporter", "ReporterConfig", "Severity", "SysStatusSensor", "WheelReport",
-    "add_arguments", "alert_text", "check_url", "failure_flags", "output_from_args",
+    "alert_text", "check_url", "failure_flags",
     "register_esc_messages", "rpm_from_rad_s", "statustext_chunks", "temperature_cdeg",
 ]

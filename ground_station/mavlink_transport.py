@@ -3,13 +3,12 @@
 :func:`check_url` parses a ``mavutil`` URL and refuses any destination beyond this machine
 unless told otherwise; :class:`MavlinkOutput` opens the connection (``mavutil`` is imported only
 then), forces MAVLink 2, optionally signs every frame, and sends what
-:class:`~ground_station.mavlink_reporter.MavlinkReporter` builds. :func:`add_arguments` and
-:func:`output_from_args` are the matching command-line options.
+:class:`~ground_station.mavlink_reporter.MavlinkReporter` builds (the monitor's ``--mavlink``
+options live with the monitor).
 """
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Iterable
 from os import PathLike
 from typing import Any
@@ -158,32 +157,3 @@ class MavlinkOutput:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-
-# --------------------------------------------------------------------------------------------
-# Command-line helpers for the monitor.
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``--mavlink``, ``--mavlink-sysid``, ``--mavlink-key``, ``--mavlink-allow-remote``."""
-    g = parser.add_argument_group("MAVLink output")
-    g.add_argument("--mavlink", metavar="URL", default=DEFAULT_URL,
-                   help=f"mavutil URL for alerts and ESC telemetry, 'none' to disable "
-                        f"(default {DEFAULT_URL})")
-    g.add_argument("--mavlink-sysid", metavar="ID", type=int, default=1,
-                   help="MAVLink system id of the rover (default 1)")
-    g.add_argument("--mavlink-key", metavar="FILE", default=None,
-                   help="sign MAVLink 2 frames with this key (32 raw bytes or 64 hex chars)")
-    g.add_argument("--mavlink-allow-remote", action="store_true",
-                   help="allow a non-loopback MAVLink destination")
-
-
-def output_from_args(args: argparse.Namespace) -> MavlinkOutput | None:
-    """Open the output described by :func:`add_arguments`'s options (``None`` if disabled)."""
-    if args.mavlink in (None, "", "none"):
-        return None
-    return MavlinkOutput(
-        args.mavlink,
-        system_id=args.mavlink_sysid,
-        signing_key_file=args.mavlink_key,
-        allow_remote=args.mavlink_allow_remote,
-    )

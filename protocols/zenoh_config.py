@@ -39,7 +39,6 @@ does not load zenoh.
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import math
@@ -316,26 +315,6 @@ def no_peer_message(
                 "connections but refused the session; check --zenoh-user/--zenoh-password")
     return (f"authentication failed or no {what} on {where}: the port accepts connections "
             "but refused the session; it may require --zenoh-user/--zenoh-password")
-
-
-def add_listen_arguments(parser: argparse.ArgumentParser, default_port: int) -> None:
-    """Add ``--zenoh-port`` and ``--zenoh-users FILE`` for a process that listens.
-
-    For ``rover-hil emulate`` (``default_port`` :data:`EMULATOR_PORT`) and ``rover-hil
-    monitor`` (:data:`MONITOR_PORT`); :func:`listen_config_from_args` builds the config.
-    """
-    parser.add_argument("--zenoh-port", type=int, default=check_port(default_port),
-                        metavar="PORT",
-                        help=f"zenoh listen port on 127.0.0.1 (default {default_port})")
-    parser.add_argument("--zenoh-users", default=None, metavar="FILE",
-                        help="require zenoh user/password authentication: a file of "
-                             "user:password lines that may connect")
-
-
-def listen_config_from_args(args: argparse.Namespace) -> zenoh.Config:
-    """The loopback config of :func:`add_listen_arguments`' options."""
-    return loopback_config(listen_port=check_port(args.zenoh_port),
-                           usrpwd_dictionary_file=args.zenoh_users)
 
 
 def drain_queries(queryable: Any, answer: Callable[[Any], None], limit: int) -> int:

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from protocols.alerts import AlertKind, AlertState, from_json
+from protocols.bus import DEFAULT_CHANNEL
 from protocols.keys import RoverKeys
 from protocols.zenoh_config import (
     EMULATOR_PORT,
@@ -42,7 +43,7 @@ from protocols.zenoh_config import (
     session_credentials_path,
 )
 
-DEMO_GROUP = "ff11::726f:7665:7268:696c"
+DEMO_GROUP = DEFAULT_CHANNEL  # the bus group of protocols.bus
 
 
 class DemoError(Exception):

@@ -14,7 +14,9 @@ from dataclasses import dataclass, field
 
 import pytest
 
-GROUP = "ff11::726f:7665:7268:696c"
+from protocols.bus import DEFAULT_CHANNEL
+
+GROUP = DEFAULT_CHANNEL
 
 
 def free_tcp_port() -> int:

@@ -24,9 +24,7 @@ from protocols.zenoh_config import (
     MONITOR_PORT,
     UserPassword,
     ZenohSetupError,
-    add_listen_arguments,
     endpoint,
-    listen_config_from_args,
     loopback_config,
     loopback_settings,
     no_peer_message,
@@ -114,24 +112,6 @@ def test_bad_ports_are_refused(port: object) -> None:
 def test_missing_dictionary_file_is_said_before_zenoh(tmp_path) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(ZenohSetupError, match="does not exist"):
         loopback_config(listen_port=free_port(), usrpwd_dictionary_file=tmp_path / "none.txt")
-
-
-def test_listen_arguments_build_the_listening_config(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    import argparse
-
-    parser = argparse.ArgumentParser()
-    add_listen_arguments(parser, MONITOR_PORT)
-    defaults = parser.parse_args([])
-    assert (defaults.zenoh_port, defaults.zenoh_users) == (MONITOR_PORT, None)
-    config = listen_config_from_args(defaults)
-    assert config_json(config, "listen/endpoints") == [f"{LOCAL_PREFIX}{MONITOR_PORT}"]
-    assert config_json(config, "connect/endpoints") == []
-    users = tmp_path / "users.txt"
-    users.write_text("op:pw\n")
-    args = parser.parse_args(["--zenoh-port", "7460", "--zenoh-users", str(users)])
-    config = listen_config_from_args(args)
-    assert config_json(config, "listen/endpoints") == [f"{LOCAL_PREFIX}7460"]
-    assert config_json(config, "transport/auth/usrpwd/dictionary_file") == str(users)
 
 
 # --------------------------------------------------------------------------------------------
