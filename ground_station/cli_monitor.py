@@ -26,6 +26,7 @@ from typing import IO, Any
 from ground_station.errors import GroundStationError
 from ground_station.fdi import RoverSnapshot, WheelSnapshot
 from ground_station.pipeline import MonitorPipeline, plain_counts
+from ground_station.zenoh_out import snapshot_to_dict, state_word, wheel_health
 from protocols.alerts import AlertKind, AlertRecord, AlertState, to_json
 from protocols.keys import DEFAULT_ROVER_ID, check_rover_id
 
@@ -93,32 +94,6 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
     add_fleet_monitor_arguments(parser)
 
 
-def snapshot_to_dict(snap: RoverSnapshot) -> dict[str, Any]:
-    """JSON-able view of a snapshot (the zenoh state queryable's answer)."""
-    return {"rover": snap.rover, "t": snap.t_s,
-            "wheels": {str(w.wheel): wheel_health(w) for w in snap.wheels},
-            "corrupt_state": None if snap.corrupt_state is None else snap.corrupt_state.value}
-
-
-def wheel_health(w: WheelSnapshot) -> dict[str, Any]:
-    """One wheel's estimates as published on ``rover/<id>/wheel/<n>/health``."""
-    state = w.short_state or w.lost_state or w.corrupt_state
-    return {
-        "t": w.t_s, "current_a": w.current_a, "speed_rad_s": w.speed_rad_s,
-        "voltage_v": w.voltage_v, "residual_v": w.residual_v, "statistic": w.statistic,
-        "status": None if w.status is None else w.status.value,
-        "state": _state_word(w) if state is not None or w.status is not None else None,
-        "model": None if w.model is None else w.model.value, "ratio": w.ratio,
-        "noise_v": w.noise_v, "frames": w.frames,
-        "ratio_sigma": w.ratio_sigma, "pattern": w.pattern, "duty": w.duty,
-        "resistance_ohm": w.resistance_ohm, "resistance_sigma_ohm": w.resistance_sigma_ohm,
-        "emf_constant_v_s_rad": w.emf_constant_v_s_rad, "emf_sigma_v_s_rad": w.emf_sigma_v_s_rad,
-        "temperature_c": w.temperature_c,
-        "short_state": None if w.short_state is None else w.short_state.value,
-        "lost_state": None if w.lost_state is None else w.lost_state.value,
-    }
-
-
 def _pm(value: float | None, sigma: float | None, spec: str) -> str:
     """``value +- sigma`` for the live view, ``-`` when unknown."""
     if value is None:
@@ -132,14 +107,6 @@ def _delta_cell(w: WheelSnapshot) -> str:
     if w.pattern == "intermittent" and w.duty is not None:
         text += f" (intermittent {w.duty:.0%})"
     return text
-
-
-def _state_word(w: WheelSnapshot) -> str:
-    if w.lost_state in (AlertState.SUSPECTED, AlertState.CONFIRMED):
-        return f"lost ({w.lost_state.value})"
-    if w.short_state in (AlertState.SUSPECTED, AlertState.CONFIRMED):
-        return f"short ({w.short_state.value})"
-    return w.status.value if w.status is not None else "-"
 
 
 class AlertSinks:
@@ -426,7 +393,7 @@ class _View:
         now = time.monotonic()
         if now - self._last_line >= 5.0:
             self._last_line = now
-            cells = "  ".join(f"W{w.wheel} {_fmt(w.current_a, '.3f')}A {_state_word(w)}"
+            cells = "  ".join(f"W{w.wheel} {_fmt(w.current_a, '.3f')}A {state_word(w)}"
                               for w in snap.wheels)
             print(f"monitor: {pipeline.counts.frames} frames | {cells}", file=sys.stderr,
                   flush=True)
@@ -448,7 +415,7 @@ class _View:
                           _fmt(w.statistic, ".1f"),
                           _pm(w.resistance_ohm, w.resistance_sigma_ohm, ".2f"),
                           _pm(w.emf_constant_v_s_rad, w.emf_sigma_v_s_rad, ".3f"),
-                          _state_word(w), "-" if w.model is None else w.model.value,
+                          state_word(w), "-" if w.model is None else w.model.value,
                           _delta_cell(w))
         return Group(table, *self._recent)
 

@@ -148,8 +148,7 @@ class RoverOutputs:
         if health:
             import zenoh
 
-            from ground_station.cli_monitor import wheel_health
-            from ground_station.zenoh_out import health_to_json
+            from ground_station.zenoh_out import health_to_json, wheel_health
 
             for w in snap.wheels:
                 if w.frames:
@@ -272,7 +271,7 @@ class FleetMonitor:
     def _answer(self, query: Any, rover_id: str) -> None:
         import zenoh
 
-        from ground_station.cli_monitor import snapshot_to_dict
+        from ground_station.zenoh_out import snapshot_to_dict
 
         rover = self.core.rovers.get(rover_id)
         if rover is None:

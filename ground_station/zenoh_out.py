@@ -31,7 +31,7 @@ from collections.abc import Callable, Mapping
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
-from protocols.alerts import AlertRecord, to_json
+from protocols.alerts import AlertRecord, AlertState, to_json
 from protocols.keys import DEFAULT_ROVER_ID, WHEELS, RoverKeys, check_wheel
 from protocols.zenoh_config import (
     MONITOR_PORT,
@@ -43,6 +43,8 @@ from protocols.zenoh_config import (
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     import zenoh
+
+    from ground_station.fdi import RoverSnapshot, WheelSnapshot
 
 log = logging.getLogger(__name__)
 
@@ -231,3 +233,39 @@ class ZenohPublisher:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+# -- the payload schemas published above ------------------------------------------------
+
+def snapshot_to_dict(snap: RoverSnapshot) -> dict[str, Any]:
+    """JSON-able view of a snapshot (the zenoh state queryable's answer)."""
+    return {"rover": snap.rover, "t": snap.t_s,
+            "wheels": {str(w.wheel): wheel_health(w) for w in snap.wheels},
+            "corrupt_state": None if snap.corrupt_state is None else snap.corrupt_state.value}
+
+
+def wheel_health(w: WheelSnapshot) -> dict[str, Any]:
+    """One wheel's estimates as published on ``rover/<id>/wheel/<n>/health``."""
+    state = w.short_state or w.lost_state or w.corrupt_state
+    return {
+        "t": w.t_s, "current_a": w.current_a, "speed_rad_s": w.speed_rad_s,
+        "voltage_v": w.voltage_v, "residual_v": w.residual_v, "statistic": w.statistic,
+        "status": None if w.status is None else w.status.value,
+        "state": state_word(w) if state is not None or w.status is not None else None,
+        "model": None if w.model is None else w.model.value, "ratio": w.ratio,
+        "noise_v": w.noise_v, "frames": w.frames,
+        "ratio_sigma": w.ratio_sigma, "pattern": w.pattern, "duty": w.duty,
+        "resistance_ohm": w.resistance_ohm, "resistance_sigma_ohm": w.resistance_sigma_ohm,
+        "emf_constant_v_s_rad": w.emf_constant_v_s_rad, "emf_sigma_v_s_rad": w.emf_sigma_v_s_rad,
+        "temperature_c": w.temperature_c,
+        "short_state": None if w.short_state is None else w.short_state.value,
+        "lost_state": None if w.lost_state is None else w.lost_state.value,
+    }
+
+
+def state_word(w: WheelSnapshot) -> str:
+    if w.lost_state in (AlertState.SUSPECTED, AlertState.CONFIRMED):
+        return f"lost ({w.lost_state.value})"
+    if w.short_state in (AlertState.SUSPECTED, AlertState.CONFIRMED):
+        return f"short ({w.short_state.value})"
+    return w.status.value if w.status is not None else "-"

@@ -159,7 +159,7 @@ def test_an_intermittent_short_is_flagged_and_sized_while_shorted(telemetry) -> 
 
 def test_the_health_snapshot_carries_the_estimate_and_delta_with_its_uncertainty(
         telemetry) -> None:  # type: ignore[no-untyped-def]
-    from ground_station.cli_monitor import wheel_health
+    from ground_station.zenoh_out import wheel_health
 
     t, i, w, v = telemetry[1]
     fdi = RoverFdi("r")
