@@ -327,7 +327,15 @@ class RoverFdi:
             # lost its certainty, e.g. at a standstill, its last such verdict) names the model
             # and the present delta; it follows a growing short. Until then the change fit's
             # delta (relative to the motor just before the change) stands.
-            model, ratio, ready = named_by.model, named_by.ratio, True
+            if (change and model is named_by.model and ratio is not None
+                    and named_by.ratio is not None):
+                # Both see the same short. Each errs low in its own way: the change fit is
+                # relative to a baseline that may have absorbed part of a growing short, the
+                # estimate lags an abrupt one while it re-learns. The larger is the better.
+                ratio = max(ratio, named_by.ratio)
+            else:
+                ratio = named_by.ratio
+            model, ready = named_by.model, True
         model, ratio, ready, pattern, duty = self._pattern(
             ws, verdict, t_s, current_a, speed_rad_s, change, model, ratio, ready)
         ws.model, ws.ratio = model, ratio
