@@ -275,10 +275,7 @@ def run(args: argparse.Namespace) -> int:
                         is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
                         is_error_frame=msg.is_error_frame)
                 else:
-                    records = pipeline.on_frame(
-                        msg.timestamp, msg.arbitration_id, msg.data,
-                        is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-                        is_error_frame=msg.is_error_frame, is_fd=msg.is_fd)
+                    records = pipeline.on_message(msg)
             else:
                 failure = recorder.poll() if recorder is not None else None
                 if time.time() - last_rx > SILENCE_TICK_S:

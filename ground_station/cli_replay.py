@@ -115,10 +115,7 @@ def replay(path: Path, rover_id: str = DEFAULT_ROVER_ID, progress: bool = False,
     frames = iter(log)
     try:
         for msg in frames:
-            alerts += pipeline.on_frame(
-                msg.timestamp, msg.arbitration_id, msg.data, is_extended_id=msg.is_extended_id,
-                is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame,
-                is_fd=msg.is_fd)
+            alerts += pipeline.on_message(msg)
             if on_frame is not None:
                 on_frame(msg)
             if bar is not None and pipeline.counts.frames % 5000 == 0:

@@ -26,6 +26,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from ground_station.detector import WheelVerdict
 from ground_station.fdi import FdiConfig, RoverFdi
@@ -171,6 +172,14 @@ class MonitorPipeline:
         if self.observers:
             self._notify(t, sample, out)
         return out
+
+    def on_message(self, msg: Any) -> list[AlertRecord]:
+        """One python-can ``Message`` (or anything with its attributes) at its own timestamp:
+        the one entry ``monitor`` and ``replay`` both feed."""
+        return self.on_frame(msg.timestamp, msg.arbitration_id, msg.data,
+                             is_extended_id=msg.is_extended_id,
+                             is_remote_frame=msg.is_remote_frame,
+                             is_error_frame=msg.is_error_frame, is_fd=msg.is_fd)
 
     def tick(self, t_s: float) -> list[AlertRecord]:
         """Advance the loss watch to ``t_s`` without a frame (live silence only)."""
