@@ -172,19 +172,9 @@ class AlertSinks:
                     self.zenoh.publish_health(w.wheel, wheel_health(w))
             self.zenoh.poll()
         if self.mavlink:
-            from ground_station.mavlink_out import WheelReport
+            from ground_station.mavlink_reporter import wheel_reports
 
-            reports = [
-                WheelReport(
-                    wheel=w.wheel, current_a=w.current_a or 0.0,
-                    speed_rad_s=w.speed_rad_s or 0.0, voltage_v=w.voltage_v or 0.0,
-                    online=w.frames > 0 and w.lost_state not in (AlertState.SUSPECTED,
-                                                                 AlertState.CONFIRMED),
-                    short_state=w.short_state if w.short_state in (
-                        AlertState.SUSPECTED, AlertState.CONFIRMED) else None,
-                    model=None if w.model is None else w.model.value, ratio=w.ratio,
-                    residual_v=w.residual_v)
-                for w in snap.wheels]
+            reports = wheel_reports(snap)
             for out, rep in self.mavlink:
                 out.send(rep.tick(now_mono_s, reports))
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink2
 from pymavlink.dialects.v20.common import MAVLink
@@ -32,6 +33,9 @@ from ground_station.mavlink_messages import (
     SysStatusSensor,
 )
 from protocols.alerts import AlertKind, AlertRecord, AlertState
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from ground_station.fdi import RoverSnapshot
 
 #: QGroundControl shows a vehicle only if its heartbeat comes from component 1.
 COMPONENT_ID = 1
@@ -101,6 +105,20 @@ class WheelReport:
             raise ValueError(f"short_state must be None, suspected or confirmed, got {state!r}")
         if self.model not in (None, "A", "B"):
             raise ValueError(f"model must be 'A', 'B' or None, got {self.model!r}")
+
+
+def wheel_reports(snap: RoverSnapshot) -> list[WheelReport]:
+    """The MAVLink view of every wheel of a :class:`~ground_station.fdi.RoverSnapshot`."""
+    open_states = (AlertState.SUSPECTED, AlertState.CONFIRMED)
+    return [
+        WheelReport(
+            wheel=w.wheel, current_a=w.current_a or 0.0, speed_rad_s=w.speed_rad_s or 0.0,
+            voltage_v=w.voltage_v or 0.0,
+            online=w.frames > 0 and w.lost_state not in open_states,
+            short_state=w.short_state if w.short_state in open_states else None,
+            model=None if w.model is None else w.model.value, ratio=w.ratio,
+            residual_v=w.residual_v, temperature_c=w.temperature_c)
+        for w in snap.wheels]
 
 
 @dataclass(frozen=True)

@@ -206,3 +206,18 @@ def test_end_to_end_sys_status_and_esc_telemetry_over_udp(apm_receiver) -> None:
     assert status.onboard_control_sensors_health == ALL_SENSOR_BITS & ~PROPULSION
     assert status.errors_count4 == 1
     assert telemetry.rpm[3] == round(10.0 * 60 / (2 * 3.141592653589793))
+
+
+def test_wheel_reports_of_a_snapshot_mark_lost_and_shorted_wheels() -> None:
+    from ground_station.fdi import RoverFdi
+    from ground_station.mavlink_reporter import wheel_reports
+
+    fdi = RoverFdi("r")
+    for k in range(50):
+        fdi.on_sample(k * 0.01, 1, 0.4, 10.0, 5.1)
+    fdi.on_tick(0.49 + 1.5)  # wheel 1 silent for 1.5 s: lost
+    reports = wheel_reports(fdi.snapshot())
+    assert [r.wheel for r in reports] == [1, 2, 3, 4]
+    assert not reports[0].online and reports[0].current_a == 0.4
+    assert not reports[1].online  # never heard
+    assert all(r.short_state is None for r in reports)
