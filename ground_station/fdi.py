@@ -109,6 +109,7 @@ class FdiConfig:
     #: rover's total apparent-load change without a fault (terrain), N m.
     use_torque_balance: bool = True
     torque_after_s: float = 0.25
+    torque_final_s: float = 0.8
     torque_before_s: float = 1.0
     torque_skip_s: float = 0.05
     torque_sigma_nm: float = 0.008
@@ -121,8 +122,8 @@ class FdiConfig:
                 raise ConfigError(f"{name} must be a positive finite number, got {value!r}")
         if not 0.0 <= self.corrupt_fraction <= 1.0:
             raise ConfigError("corrupt_fraction must be in [0, 1]")
-        if not 0.0 <= self.torque_skip_s < self.torque_after_s:
-            raise ConfigError("need 0 <= torque_skip_s < torque_after_s")
+        if not 0.0 <= self.torque_skip_s < self.torque_after_s <= self.torque_final_s:
+            raise ConfigError("need 0 <= torque_skip_s < torque_after_s <= torque_final_s")
 
 
 @dataclass(frozen=True)
@@ -221,6 +222,7 @@ class _Wheel:
         self.torque_change: float | None = None  # change point the torque balance refers to
         self.torque_llr: float | None = None  # ln p(balance | B) / p(balance | A), or None
         self.torque_tried = False
+        self.torque_looks = 0
         self.model: ShortModel | None = None
         self.ratio: float | None = None
         self.estimator = MotorEstimator(config.detector.motor, config.estimator)
@@ -420,11 +422,17 @@ class RoverFdi:
         change = verdict.change_t_s
         if verdict.model is None or change is None or not self.config.use_torque_balance:
             return verdict.model, verdict.ratio, log_odds, abs(log_odds) >= margin
+        cfg = self.config
         if ws.torque_change != change:
             ws.torque_change = change
             ws.torque_llr = None
             ws.torque_tried = False
-        if not ws.torque_tried and t_s >= change + self.config.torque_after_s:
+            ws.torque_looks = 0
+        # The balance is read early (torque_after_s) and once more with the longer window
+        # (torque_final_s); the early look decides only where it is decisive on its own.
+        looks = (cfg.torque_after_s, cfg.torque_final_s)
+        if ws.torque_looks < len(looks) and t_s >= change + looks[ws.torque_looks]:
+            ws.torque_looks += 1
             ws.torque_tried = True
             ws.torque_llr = self._torque_balance(ws, verdict, t_s)
         if ws.torque_llr is not None:
@@ -485,7 +493,11 @@ class RoverFdi:
                     i_faulty = i_mean
             total += loads[1] - loads[0]
         mu_b = m.torque_constant_nm_a * (2.0 * delta_b - delta_b * delta_b) * i_faulty
-        sigma2 = cfg.torque_sigma_nm * cfg.torque_sigma_nm
+        # torque_sigma_nm is the spread over the reference window (torque_final_s -
+        # torque_skip_s after the change); a shorter window averages less terrain.
+        window = max(t_s - change - cfg.torque_skip_s, 0.05)
+        reference = max(cfg.torque_final_s - cfg.torque_skip_s, 0.05)
+        sigma2 = cfg.torque_sigma_nm * cfg.torque_sigma_nm * max(reference / window, 1.0)
         return (total * mu_b - 0.5 * mu_b * mu_b) / sigma2
 
     def on_temperature(self, t_s: float, wheel: int, temperature_c: float) -> list[AlertRecord]:
