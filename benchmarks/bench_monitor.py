@@ -5,7 +5,8 @@ driving at ``--rate`` Hz per wheel, a Model B short on wheel 2 halfway), writes 
 and .blf, then measures:
 
 * replay frames/s end to end (``rover-hil replay``'s function: read + check + detect), per
-  format;
+  format, beside a bare ``can.LogReader`` loop over the same file in the same run (in-process
+  timing; the ratio is replay's speed as a fraction of the bare reading);
 * the per-frame cost of the pipeline alone (decode, check, detect) on frames in memory;
 * filterpy ``KalmanFilter.predict() + update()`` per call on a 1-state filter, the unit the
   paper's baseline spends per sample.
@@ -79,6 +80,13 @@ def main() -> None:
             n = make_recording(path, args.seconds, args.rate)
             dt, result = best_of(args.repeats, lambda p=path: replay(p))
             rows.append((f"replay {suffix} (read+check+detect)", n / dt, 1e6 * dt / n))
+
+            def bare_read(p: Path = path) -> int:
+                return sum(1 for _ in can.LogReader(str(p)))
+
+            dt_read, _ = best_of(args.repeats, bare_read)
+            rows.append((f"bare can.LogReader loop {suffix}", n / dt_read, 1e6 * dt_read / n))
+            rows.append((f"  replay / bare reading {suffix}", dt_read / dt, float("nan")))
             if suffix == ".log":
                 msgs = list(can.LogReader(str(path)))
                 alerts = [r.headline() for r in result.alerts]
