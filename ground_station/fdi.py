@@ -568,6 +568,18 @@ class RoverFdi:
         rec = life.update(t_s, not ok, detail=reason if not ok else "stream consistent again")
         return [] if rec is None else [rec]
 
+    def on_heard(self, t_s: float, wheel: int) -> list[AlertRecord]:
+        """A frame of ``wheel`` arrived at ``t_s`` whose sample is withheld for now: the wheel
+        is alive (no ``telemetry_lost``), its detector is not fed."""
+        ws = self._wheel(wheel)
+        if not math.isfinite(t_s):
+            return []
+        self._clock(t_s)
+        if ws.t_last is None or t_s > ws.t_last:
+            ws.t_last = t_s
+        rec = ws.lost.update(t_s, False) if ws.lost.state is not None else None
+        return [] if rec is None else [rec]
+
     def conflict_state(self, wheel: int) -> AlertState | None:
         """The open ``telemetry_conflict`` alert of ``wheel``, or None."""
         self._wheel(wheel)

@@ -145,6 +145,10 @@ class MonitorPipeline:
                                       released.speed_rad_s, released.voltage_v)
         elif isinstance(released, ThermalSample) and t_released is not None:
             self.fdi.on_temperature(t_released, int(released.wheel), released.temperature_c)
+        elif stream.held and stream.consistent:
+            # Its frames arrive but are withheld for a moment (a duplicate, a late frame): the
+            # wheel is heard, not lost.
+            out += self.fdi.on_heard(t, stream.wheel)
         return out
 
     def on_sample(self, t_s: float, sample: Sample) -> list[AlertRecord]:

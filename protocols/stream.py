@@ -17,11 +17,13 @@ reason              rule                                                        
 ==================  ===============================================================  =======
 content_conflict    ``d == 0``, ``k < 15`` and bytes 0-5 differ: two frames with the  at once
                     same counter and different content (two sources, or a forger)
-repeated            ``d == 0``, ``k < 15``, same content: a stuck counter or a copy   3 / 1 s
+repeated            ``d == 0``, ``0.5 <= k < 15``, same content: a stuck counter      3 / 1 s
+                    (the same frame within half a period is a network duplicate)
 counter_ahead       ``d > k + 1.5`` and ``k < 14``: the counter ran ahead of the      3 / 1 s
-                    clock (random counters, interleaved sources, a late or
-                    reordered frame). A counter *behind* the clock is a sender that
-                    stalled and catches up, and is no anomaly.
+                    clock (random counters, interleaved sources). A frame up to 3
+                    counts *behind*, within 3 periods of the newer one, is a late
+                    (reordered) frame, and a counter behind the clock is a sender that
+                    stalled and catches up: neither is an anomaly.
 too_many_frames     more frames than the period allows: a token bucket of             3 / 1 s
                     ``burst_s`` worth of frames refilled at ``rate_margin`` (1.25)
                     per period (a wrong period, or a second source)
@@ -210,6 +212,9 @@ class PlausibilityCheck:
         return None
 
 
+#: A frame this many counts behind the last one, arriving within as many periods, is late (a
+#: reordered frame the checker drops), not evidence of a second source.
+LATE_COUNTS: Final = 3
 #: Counter steps that must agree before a foreign sender's period is adopted, and its bounds.
 LEARN_STEPS: Final = 32
 LEARN_MIN_PERIOD_S: Final = 0.0005
@@ -435,11 +440,15 @@ class StreamMonitor:
         if d == 0:
             if k >= cfg.unverifiable_periods + 1.0:
                 return None, ""
+            if frame[:6] == track.last_payload and k < 0.5:
+                return None, ""  # the same frame again within half a period: a duplicate
             if frame[:6] != track.last_payload:
                 return (IntegrityReason.CONTENT_CONFLICT,
                         f"two frames with counter {counter} and different content "
                         f"{(t_s - track.last_t) * 1000:.1f} ms apart")
             return IntegrityReason.REPEATED, f"counter {counter} repeated"
+        if COUNTER_MODULUS - d <= LATE_COUNTS and k < LATE_COUNTS:
+            return None, ""  # a frame a few counts behind, just after a newer one: late
         if k < cfg.unverifiable_periods and d > k + cfg.ahead_tolerance:
             return (IntegrityReason.COUNTER_AHEAD,
                     f"counter {track.last_counter} -> {counter} in {k:.1f} periods")

@@ -482,3 +482,35 @@ def test_the_summary_counts_a_long_hole_by_the_clock() -> None:
     row = dict(pipeline.summary_rows())["wheel 3"]
     assert row["lost"] == pytest.approx(600, abs=3)
     assert row.get("ok_some_lost", 0) <= 1
+
+
+def test_a_healthy_but_lossy_link_raises_no_conflict_and_no_loss() -> None:
+    """Duplicates re-sent a few ms later, frames 2 periods late (out of order), 3 % lost and
+    jitter, as UDP links do: neither a conflict nor a lost wheel (the stream holds a frame for
+    a moment, but the wheel is heard)."""
+    from emulator.mission import builtin_mission
+    from emulator.runtime import EmulatorCore
+    from emulator.sim import RoverSim
+    from ground_station.pipeline import MonitorPipeline
+    from protocols.alerts import AlertKind
+
+    sim = RoverSim(mission=builtin_mission("patrol"), rng=np.random.default_rng(1))
+    frames = EmulatorCore(sim, "rover1", rng=np.random.default_rng(2)).advance_to(40.0)
+    rng = np.random.default_rng(3)
+    arrivals = []
+    for f in frames:
+        t = 1000.0 + f.t_s + rng.uniform(0.0, 0.004)
+        r = rng.random()
+        if r < 0.03:
+            continue  # lost
+        arrivals.append((t, f))
+        if r < 0.045:
+            arrivals.append((t + rng.uniform(0.001, 0.005), f))  # duplicate
+        elif r < 0.06:
+            arrivals[-1] = (t + 0.02, f)  # two periods late
+    arrivals.sort(key=lambda a: a[0])
+    pipeline = MonitorPipeline("rover1")
+    kinds = {rec.kind for t, f in arrivals for rec in pipeline.on_frame(t, f.arbitration_id,
+                                                                         f.data)}
+    assert AlertKind.TELEMETRY_CONFLICT not in kinds and AlertKind.TELEMETRY_LOST not in kinds
+    assert AlertKind.SHORT_CIRCUIT not in kinds
