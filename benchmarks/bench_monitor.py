@@ -74,6 +74,7 @@ def main() -> None:
           f"{args.seconds:g} s of driving at {args.rate:g} Hz per wheel, best of {args.repeats}")
     with tempfile.TemporaryDirectory() as tmp:
         rows = []
+        ratios: list[tuple[str, float]] = []
         msgs: list[can.Message] = []
         for suffix in (".log", ".blf"):
             path = Path(tmp) / f"run{suffix}"
@@ -86,7 +87,7 @@ def main() -> None:
 
             dt_read, _ = best_of(args.repeats, bare_read)
             rows.append((f"bare can.LogReader loop {suffix}", n / dt_read, 1e6 * dt_read / n))
-            rows.append((f"  replay / bare reading {suffix}", dt_read / dt, float("nan")))
+            ratios.append((suffix, dt_read / dt))
             if suffix == ".log":
                 msgs = list(can.LogReader(str(path)))
                 alerts = [r.headline() for r in result.alerts]
@@ -118,6 +119,8 @@ def main() -> None:
     print(f"{'what':42s} {'per second':>12s} {'us each':>9s}")
     for name, per_s, us in rows:
         print(f"{name:42s} {per_s:12,.0f} {us:9.2f}")
+    for suffix, ratio in ratios:
+        print(f"replay speed / bare can.LogReader speed, {suffix}: {ratio:.2f}x")
     print("goals: live >= 8,900 frames/s (saturated 1 Mbit/s CAN), replay >= 50,000 frames/s")
     print("alerts in the recording:", "; ".join(alerts) or "none")
 
