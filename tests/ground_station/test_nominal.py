@@ -89,6 +89,7 @@ CASES: list[list[ShortCircuitFault]] = [
     [ShortCircuitFault(2, FaultModel.A, 0.3, Schedule(onset_s=4.0, period_s=1.0, duty=0.5))],
     [ShortCircuitFault(1, FaultModel.A, 0.2, Schedule(onset_s=6.0)),  # two at once
      ShortCircuitFault(4, FaultModel.B, 0.1, Schedule(onset_s=6.0))],
+    [ShortCircuitFault(2, FaultModel.A, 0.1)],  # power-on, inside the band without a temperature
 ]
 
 
@@ -106,16 +107,20 @@ def telemetry() -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
         out.append((np.asarray(tr.t_s),
                     np.round(tr.current_a[:, r] + 0.005 * rng.standard_normal((n, 4)), 3),
                     np.round(tr.speed_rad_s[:, r] + 0.05 * rng.standard_normal((n, 4)), 2),
-                    np.round(tr.voltage_v[:, r] + 0.01 * rng.standard_normal((n, 4)), 3)))
+                    np.round(tr.voltage_v[:, r] + 0.01 * rng.standard_normal((n, 4)), 3),
+                    np.round(tr.temperature_c[:, r], 1)))
     return out
 
 
-def _shorts(tel: tuple[np.ndarray, ...], start_s: float = 0.0) -> list[AlertRecord]:
-    t, i, w, v = tel
+def _shorts(tel: tuple[np.ndarray, ...], start_s: float = 0.0,
+            thermal: bool = False) -> list[AlertRecord]:
+    t, i, w, v, temp = tel
     fdi = RoverFdi("r")
     out: list[AlertRecord] = []
     for k in range(int(np.searchsorted(t, start_s)), t.size):
         for j in range(4):
+            if thermal and k % 10 == 0:  # MotorThermal at 10 Hz
+                out += fdi.on_temperature(float(t[k]), j + 1, float(temp[k, j]))
             out += fdi.on_sample(float(t[k]), j + 1, float(i[k, j]), float(w[k, j]),
                                  float(v[k, j]))
         out += fdi.on_tick(float(t[k]))
@@ -161,7 +166,7 @@ def test_the_health_snapshot_carries_the_estimate_and_delta_with_its_uncertainty
         telemetry) -> None:  # type: ignore[no-untyped-def]
     from ground_station.zenoh_out import wheel_health
 
-    t, i, w, v = telemetry[1]
+    t, i, w, v, _ = telemetry[1]
     fdi = RoverFdi("r")
     for k in range(t.size):
         for j in range(4):
@@ -183,3 +188,14 @@ def test_two_shorts_at_once_are_each_reported_on_their_own_wheel(telemetry) -> N
         assert named and named[0].t <= 6.0 + 1.0
         assert all(r.model == model and r.pattern == "steady" for r in named)
         assert named[-1].ratio is not None and abs(named[-1].ratio - ratio) <= 0.05
+
+
+def test_a_small_model_a_short_from_power_on_needs_the_winding_temperature(telemetry) -> None:  # type: ignore[no-untyped-def]
+    # Without a temperature a 10 % lower R is inside the healthy band (a colder winding): no
+    # verdict. With MotorThermal readings it is outside the tolerance: Model A, delta 0.1.
+    assert _shorts(telemetry[5]) == []
+    records = _shorts(telemetry[5], thermal=True)
+    assert {r.wheel for r in records} == {2}
+    confirmed = [r for r in records if r.state is AlertState.CONFIRMED]
+    assert confirmed and confirmed[0].t <= 5.0 and confirmed[0].model == "A"
+    assert confirmed[0].ratio is not None and abs(confirmed[0].ratio - 0.1) <= 0.05
