@@ -91,7 +91,7 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
                              '"at": 5}, ...]}')
     parser.add_argument("--log", type=Path, default=None, metavar="FILE",
                         help="record every frame sent; format by extension "
-                             "(.log .asc .blf .csv .trc .txt; flushed every 0.5 s)")
+                             "(.log .asc .blf .csv .trc; flushed every 0.5 s)")
     parser.add_argument("--zenoh-port", type=int, default=EMULATOR_PORT,
                         help=f"port of the zenoh control endpoint on 127.0.0.1 "
                              f"(default {EMULATOR_PORT})")

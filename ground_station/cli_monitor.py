@@ -59,7 +59,7 @@ def add_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
                         help="append one JSON line per alert transition ('-' for stdout)")
     parser.add_argument("--log", type=Path, default=None, metavar="FILE",
                         help="record every received frame (python-can format by extension: "
-                             ".log .asc .blf .csv .trc .txt; flushed every 0.5 s); "
+                             ".log .asc .blf .csv .trc; flushed every 0.5 s); "
                              "replaying it gives the same alerts")
     parser.add_argument("--mavlink", action="append", default=None, metavar="URL",
                         help=f"MAVLink 2 output (repeatable; default {DEFAULT_MAVLINK}; "

@@ -16,7 +16,8 @@ The adapter both processes record with (``emulate --log``, ``monitor --log``). T
   first (python-can's ``BLFWriter._flush``); the header's size fields are only right after a
   clean close, and python-can's reader does not need them.
 
-Formats offered for live recording (:data:`LIVE_SUFFIXES`): ``.log .asc .blf .csv .trc .txt``.
+Formats offered for live recording (:data:`LIVE_SUFFIXES`): ``.log .asc .blf .csv .trc`` (every
+one ``rover-hil replay`` reads; python-can's ``.txt`` printout has no reader).
 **MF4 is not offered**: python-can's MF4 writer (asammdf) keeps everything in temporary files
 and writes the ``.mf4`` only on close, so a killed process leaves a 0-byte file and orphan
 temporary files, and no flush can change that. Record ``.blf`` (the most compact) and convert
@@ -36,7 +37,7 @@ from typing import Any, Final
 from protocols.errors import ProtocolError
 
 #: Formats that can be recorded live with the crash-safety promise (file suffix, lower case).
-LIVE_SUFFIXES: Final = (".log", ".asc", ".blf", ".csv", ".trc", ".txt")
+LIVE_SUFFIXES: Final = (".log", ".asc", ".blf", ".csv", ".trc")
 #: Formats python-can writes that are refused for live recording, and why.
 REFUSED_SUFFIXES: Final = {
     ".mf4": "MF4 is written only when the recording closes (a killed process leaves 0 bytes); "

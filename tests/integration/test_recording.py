@@ -10,7 +10,6 @@
 from __future__ import annotations
 
 import os
-import re
 import signal
 import subprocess
 import time
@@ -27,19 +26,8 @@ from tests.integration.conftest import Ports, Processes, wait_for
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 RUN_S = 3.0
-_TXT_LINE = re.compile(
-    r"Timestamp:\s*([0-9.]+)\s+ID:\s*([0-9a-fA-F]+).*?DL:\s*\d+\s+((?:[0-9a-f]{2} ?)+)")
-
-
 def _read_tolerant(path: Path) -> list[tuple[int, bytes]]:
     """(arbitration_id, data) of every frame up to the first unreadable record."""
-    if path.suffix == ".txt":
-        out = []
-        for line in path.read_text(errors="replace").splitlines():
-            match = _TXT_LINE.search(line)
-            if match:
-                out.append((int(match[2], 16), bytes.fromhex(match[3].replace(" ", ""))))
-        return out
     frames: list[tuple[int, bytes]] = []
     try:
         for msg in can.LogReader(str(path)):
