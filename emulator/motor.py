@@ -22,6 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from emulator.errors import ParameterError
+from protocols.motor import TABLE_I
 
 FloatArray = npt.NDArray[np.float64]
 ArrayLike = npt.ArrayLike
@@ -29,19 +30,20 @@ ArrayLike = npt.ArrayLike
 
 @dataclass(frozen=True)
 class MotorParams:
-    """Healthy motor parameters; defaults are the paper's Table I (Lynxmotion 12 V gear-motor).
+    """Healthy motor parameters; defaults are the paper's Table I (Lynxmotion 12 V gear-motor),
+    taken from :data:`protocols.motor.TABLE_I`, the one definition both sides use.
 
     ``speed`` is the gearbox output (wheel) speed: Table I's constants already refer to it.
     """
 
-    resistance_ohm: float = 4.0
-    inductance_h: float = 0.1e-3
-    torque_constant_nm_a: float = 0.35
-    emf_constant_v_s_rad: float = 0.35
-    viscous_friction_nm_s_rad: float = 0.008
-    inertia_kg_m2: float = 0.005
-    rated_current_a: float = 1.6
-    supply_voltage_v: float = 12.0
+    resistance_ohm: float = TABLE_I.resistance_ohm
+    inductance_h: float = TABLE_I.inductance_h
+    torque_constant_nm_a: float = TABLE_I.torque_constant_nm_a
+    emf_constant_v_s_rad: float = TABLE_I.emf_constant_v_s_rad
+    viscous_friction_nm_s_rad: float = TABLE_I.viscous_friction_nm_s_rad
+    inertia_kg_m2: float = TABLE_I.inertia_kg_m2
+    rated_current_a: float = TABLE_I.rated_current_a
+    supply_voltage_v: float = TABLE_I.supply_voltage_v
 
     def __post_init__(self) -> None:
         for name in (

@@ -33,6 +33,7 @@ from ground_station.mavlink_messages import (
     SysStatusSensor,
 )
 from protocols.alerts import AlertKind, AlertRecord, AlertState
+from protocols.motor import TABLE_I
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from ground_station.fdi import RoverSnapshot
@@ -42,8 +43,8 @@ COMPONENT_ID = 1
 N_WHEELS = 4
 #: longest operator text sent; longer texts are cut (4 chunks of 50).
 MAX_TEXT_LEN = 4 * STATUSTEXT_LEN
-#: Paper Table I: rated current of the 12 V wheel motor.
-RATED_CURRENT_A = 1.6
+#: Rated current of the nominal motor (Table I, :data:`protocols.motor.TABLE_I`).
+RATED_CURRENT_A = TABLE_I.rated_current_a
 RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
 _INT32_MIN, _INT32_MAX = -(2**31), 2**31 - 1
 _INT16_MIN = -(2**15)
