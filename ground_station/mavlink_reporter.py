@@ -156,6 +156,9 @@ def alert_text(record: AlertRecord) -> str:
         words.append(f"model {record.model}")
     if record.ratio is not None:
         words.append(f"{record.ratio * 100:.0f}%")
+    if record.pattern == "intermittent":
+        words.append("intermittent" if record.duty is None
+                     else f"intermittent {record.duty * 100:.0f}% of the time")
     text = " ".join(words)
     detail = " ".join(record.detail.split())
     if detail:

@@ -221,3 +221,12 @@ def test_wheel_reports_of_a_snapshot_mark_lost_and_shorted_wheels() -> None:
     assert not reports[0].online and reports[0].current_a == 0.4
     assert not reports[1].online  # never heard
     assert all(r.short_state is None for r in reports)
+
+
+def test_an_intermittent_short_says_so_in_its_statustext() -> None:
+    from ground_station.mavlink_reporter import alert_text
+    from protocols.alerts import AlertKind, AlertRecord, AlertState
+
+    rec = AlertRecord("r", 2, AlertKind.SHORT_CIRCUIT, AlertState.UPDATED, "A", 0.2, 5.0,
+                      pattern="intermittent", duty=0.4)
+    assert alert_text(rec).startswith("W2 short circuit UPDATED model A 20% intermittent 40% ")
