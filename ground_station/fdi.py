@@ -163,6 +163,34 @@ class WheelSnapshot:
     duty: float | None = None
 
 
+@dataclass(frozen=True, slots=True)
+class WheelDiagnosis:
+    """The detector's verdict joined with what the FDI concluded for the wheel, for plots and
+    live channels (Foxglove, ``report``): the change test (``residual_v``, ``statistic``,
+    ``ratio_a`` / ``ratio_b``, ``change_t_s``), the reported ``model``, ``ratio`` and its
+    ``ratio_sigma``, and the continuous estimate of R and Ke with their 1-sigma."""
+
+    t_s: float
+    status: WheelStatus
+    residual_v: float
+    residual_sigma_v: float
+    statistic: float
+    noise_v: float
+    model: ShortModel | None
+    ratio: float | None
+    ratio_sigma: float | None
+    resistance_ohm: float
+    resistance_sigma_ohm: float | None
+    emf_constant_v_s_rad: float
+    emf_sigma_v_s_rad: float | None
+    ratio_a: float | None
+    ratio_b: float | None
+    model_log_odds: float
+    change_t_s: float | None
+    pattern: str | None
+    duty: float | None
+
+
 @dataclass(frozen=True)
 class RoverSnapshot:
     """Every wheel of one rover, as of telemetry time ``t_s`` (None before any input)."""
@@ -588,6 +616,25 @@ class RoverFdi:
     def detector_verdict(self, wheel: int) -> WheelVerdict | None:
         """The latest verdict of ``wheel``'s detector, or None before its first sample."""
         return self._wheel(wheel).detector.verdict
+
+    def diagnosis(self, wheel: int) -> WheelDiagnosis | None:
+        """``wheel``'s latest :class:`WheelDiagnosis`, or None before its first sample."""
+        ws = self._wheel(wheel)
+        v = ws.detector.verdict
+        if v is None:
+            return None
+        est = ws.estimator.estimate
+        learnt = est.blocks > 0
+        return WheelDiagnosis(
+            t_s=v.t_s, status=v.status, residual_v=v.residual_v,
+            residual_sigma_v=v.residual_sigma_v, statistic=v.statistic, noise_v=v.noise_v,
+            model=ws.model, ratio=ws.ratio, ratio_sigma=ws.ratio_sigma,
+            resistance_ohm=est.resistance_ohm if learnt else v.resistance_ohm,
+            resistance_sigma_ohm=est.resistance_sigma_ohm if learnt else None,
+            emf_constant_v_s_rad=est.emf_constant_v_s_rad if learnt else v.emf_constant_v_s_rad,
+            emf_sigma_v_s_rad=est.emf_sigma_v_s_rad if learnt else None,
+            ratio_a=v.ratio_a, ratio_b=v.ratio_b, model_log_odds=v.model_log_odds,
+            change_t_s=v.change_t_s, pattern=ws.pattern, duty=ws.duty)
 
     def temperature_c(self, wheel: int) -> float | None:
         """The latest winding temperature of ``wheel`` in degC, or None before any."""

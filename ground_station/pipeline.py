@@ -28,8 +28,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from ground_station.detector import WheelVerdict
-from ground_station.fdi import FdiConfig, RoverFdi
+from ground_station.fdi import FdiConfig, RoverFdi, WheelDiagnosis
 from protocols.alerts import AlertRecord
 from protocols.checker import FrameChecker, Verdict
 from protocols.stream import StreamConfig, StreamMonitor, StreamVerdict
@@ -56,7 +55,7 @@ class PipelineEvent:
 
     t_s: float
     sample: Sample | None
-    verdict: WheelVerdict | None
+    verdict: WheelDiagnosis | None
     alerts: tuple[AlertRecord, ...]
 
 
@@ -130,7 +129,7 @@ class MonitorPipeline:
             # hold it): the verdict is the one of the sample the detector has just used.
             verdict = None
             if stream is not None and isinstance(stream.release, MotorSample):
-                verdict = self.fdi.detector_verdict(int(stream.release.wheel))
+                verdict = self.fdi.diagnosis(int(stream.release.wheel))
             self._notify(t, sample if result.accepted else None, out, verdict)
         return out
 
@@ -174,7 +173,9 @@ class MonitorPipeline:
             self._next_tick_s = t + TICK_PERIOD_S
         self.counts.alerts += len(out)
         if self.observers:
-            self._notify(t, sample, out)
+            diag = (self.fdi.diagnosis(int(sample.wheel)) if isinstance(sample, MotorSample)
+                    else None)
+            self._notify(t, sample, out, diag)
         return out
 
     def on_message(self, msg: Any) -> list[AlertRecord]:
@@ -195,7 +196,7 @@ class MonitorPipeline:
         return out
 
     def _notify(self, t_s: float, sample: Sample | None, alerts: list[AlertRecord],
-                verdict: WheelVerdict | None = None) -> None:
+                verdict: WheelDiagnosis | None = None) -> None:
         event = PipelineEvent(t_s, sample, verdict, tuple(alerts))
         for observer in self.observers:
             observer(event)
