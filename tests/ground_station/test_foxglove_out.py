@@ -94,18 +94,17 @@ def test_delta_band_is_clipped_to_zero_one() -> None:
     assert d["ratio_low"] == 0.0 and d["ratio_high"] == pytest.approx(0.442)
 
 
-def test_the_current_detector_has_no_sigmas_and_gives_null_bands(
+def test_the_diagnosis_carries_the_estimates_with_their_bands(
         frames: list[OutFrame]) -> None:
     events: list[PipelineEvent] = []
     p = MonitorPipeline("rover1", observers=[events.append])
-    for f in frames[:200]:
+    for f in frames[:600]:  # 1.5 s of driving: the estimate has learnt from block means
         p.on_frame(T0 + f.t_s, f.arbitration_id, f.data)
-    verdict = next(e.verdict for e in events if e.verdict is not None)
-    if hasattr(verdict, "ratio_sigma"):
-        pytest.skip("this detector gives sigmas")
+    verdict = [e.verdict for e in events if e.verdict is not None][-1]
     d = diagnosis_payload(1.0, 1, verdict)
-    assert d["ratio_low"] is None and d["resistance_low_ohm"] is None
-    assert d["resistance_ohm"] == pytest.approx(verdict.resistance_ohm)
+    assert d["resistance_low_ohm"] < d["resistance_ohm"] < d["resistance_high_ohm"]
+    assert d["emf_low_v_s_rad"] < d["emf_constant_v_s_rad"] < d["emf_high_v_s_rad"]
+    assert d["ratio"] is None and d["ratio_low"] is None  # healthy so far: no delta
 
 
 def test_alert_levels_and_log_fields() -> None:
