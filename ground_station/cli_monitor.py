@@ -349,14 +349,9 @@ class _View:
         self.t0_s: float | None = None
         if quiet:
             return
-        from rich.console import Console
+        from ground_station.live_view import start_live
 
-        self.console = Console(stderr=True)
-        if self.console.is_terminal:
-            from rich.live import Live
-
-            self.live = Live(console=self.console, refresh_per_second=8, transient=False)
-            self.live.start()
+        self.console, self.live = start_live(8)
 
     def alert(self, record: AlertRecord) -> None:
         if self.quiet:

@@ -409,14 +409,9 @@ class FleetView:
         self._last_line = 0.0
         if quiet:
             return
-        from rich.console import Console
+        from ground_station.live_view import start_live
 
-        self.console = Console(stderr=True)
-        if self.console.is_terminal:
-            from rich.live import Live
-
-            self.live = Live(console=self.console, refresh_per_second=4, transient=False)
-            self.live.start()
+        self.console, self.live = start_live(4)
 
     def update(self, monitor: FleetMonitor) -> None:
         if self.quiet:
