@@ -9,6 +9,7 @@ from pathlib import Path
 import can
 import pytest
 
+from protocols.alerts import AlertKind, AlertState, from_json
 from protocols.checker import FrameChecker, Verdict
 from protocols.telemetry import MOTOR_TELEMETRY_IDS, decode_motor_telemetry
 from tests.integration.conftest import Ports, Processes, run_cli, wait_for, wait_status
@@ -300,7 +301,8 @@ def test_control_is_closed_by_default_to_other_accounts_and_to_clients_without_t
 
 
 @pytest.mark.slow
-def test_mavsdk_failure_plugin_injects_over_loopback(ports: Ports, procs: Processes) -> None:
+def test_mavsdk_failure_plugin_injects_over_loopback(tmp_path: Path, ports: Ports,
+                                                     procs: Processes) -> None:
     mavsdk = pytest.importorskip("mavsdk", reason="the mavsdk package is not installed")
     from mavsdk.plugins.failure.failure import (
         Failure,
@@ -313,7 +315,11 @@ def test_mavsdk_failure_plugin_injects_over_loopback(ports: Ports, procs: Proces
     from tests.integration.conftest import free_udp_port
 
     mav_port = free_udp_port()
-    emu = procs.start("emulate", "-i", "virtual", "--zenoh-port", str(ports.emulator_zenoh),
+    alerts = tmp_path / "alerts.jsonl"
+    mon = procs.start("monitor", *ports.bus_args(), "--zenoh-port", "0", "--mavlink", "none",
+                      "--alerts", str(alerts))
+    assert wait_for(lambda: _udp_port_bound(ports.bus), 30.0), "monitor never opened its bus"
+    emu = procs.start("emulate", *ports.bus_args(), "--zenoh-port", str(ports.emulator_zenoh),
                       "--quiet", "--mavlink-inject", f"udpin:127.0.0.1:{mav_port}",
                       "--mavlink-insecure")
     assert _wait_emulator(ports.emulator_zenoh)
@@ -331,10 +337,20 @@ def test_mavsdk_failure_plugin_injects_over_loopback(ports: Ports, procs: Proces
             failure.inject(FailureUnit.SYSTEM_MOTOR, FailureType.STUCK, 3)
         faults = _status_faults(ports.emulator_zenoh)
         assert [(f["wheel"], f["model"], f["ratio"]) for f in faults] == [(3, "B", 0.3)]
+
+        def confirmed() -> bool:  # ... and the monitor confirms it from the bus
+            text = alerts.read_text() if alerts.exists() else ""
+            return any(r.kind is AlertKind.SHORT_CIRCUIT and r.wheel == 3 and r.model == "B"
+                       and r.state is AlertState.CONFIRMED
+                       for r in map(from_json, text.splitlines()))
+
+        assert wait_for(confirmed, 30.0), "the monitor never confirmed the injected short"
         assert failure.inject(FailureUnit.SYSTEM_MOTOR, FailureType.OK, 3) is \
             FailureResult.SUCCESS
         assert _status_faults(ports.emulator_zenoh) == []
     finally:
         sdk.destroy()
     rc, _, err = procs.stop(emu)
+    assert rc == 0, err
+    rc, _, err = procs.stop(mon)
     assert rc == 0, err
