@@ -201,6 +201,8 @@ class WheelVerdict:
     change_t_s: float | None = None
     ratio_a: float | None = None
     ratio_b: float | None = None
+    #: The noise estimate from first differences alone (V), which a step cannot inflate.
+    noise_fast_v: float | None = None
 
 
 class WheelDetector:
@@ -456,6 +458,7 @@ class WheelDetector:
             self._fit.t0 if suspect else None,
             self._fit.ratio_a if suspect else None,
             self._fit.ratio_b if suspect else None,
+            math.sqrt(self._noise_fast),
         )
         self._verdict = verdict
         return verdict
@@ -533,6 +536,11 @@ class WheelDetector:
             floor = c.noise_floor_v * c.noise_floor_v
             if level < floor:
                 level = floor
+            if self._calibrating and self._n_noise >= 10 and level > 9.0 * self._noise_fast:
+                # A short present while the baseline is learnt is a step, not noise: the
+                # differences' estimate, which a step cannot inflate, bounds the level (a
+                # 30 % short in the first second had made the noise 5 V and every test blind).
+                level = 9.0 * self._noise_fast
             if self._calibrating:
                 alpha = 1.0 / (self._n_noise + 2) if self._n >= 10 else 0.0
             else:

@@ -339,7 +339,9 @@ class RoverFdi:
             ws.estimator.widen()
             ws.nominal_run = 0
         ws.changed = change
-        if ws.estimator.update(t_s, current_a, speed_rad_s, voltage_v, verdict.noise_v):
+        # The estimator weighs blocks by the differences' noise: the test's own level may
+        # carry a short that was there while the baseline was learnt.
+        if ws.estimator.update(t_s, current_a, speed_rad_s, voltage_v, verdict.noise_fast_v):
             ws.assessment = assess(ws.estimator.estimate, self.config.detector.motor,
                                    self.config.estimator.decide_sigma,
                                    self.config.detector.max_ratio, self._peer_resistance(ws))

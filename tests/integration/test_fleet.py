@@ -107,9 +107,12 @@ def test_uplink_batches_a_bus_with_the_sender_timestamps(ports: Ports, procs: Pr
     assert {motor_telemetry_id(w) for w in (1, 2, 3, 4)} <= ids
     stamps = [f.t_us for f in frames]
     assert stamps == sorted(stamps)
-    # one batch per 20 ms of sender time: 100 Hz x 4 wheels gives about 8 frames in each
-    sizes = sorted(len(b.batch.frames) for b in batches[1:-1])
-    assert 6 <= sizes[len(sizes) // 2] <= 10
+    # the batching rule: a batch closes at 20 ms of frame time or 256 frames (how many frames
+    # that is depends on how the bus delivered them, which a loaded machine bunches)
+    for b in batches:
+        t_us = [f.t_us for f in b.batch.frames]
+        assert len(t_us) <= 256 and t_us[-1] - t_us[0] <= 20_000
+    assert len(frames) / len(batches) >= 2  # batches, not one frame each
 
 
 def test_link_cap_drops_whole_batches_oldest_first_and_marks_them(ports: Ports,
