@@ -21,9 +21,9 @@ repeated            ``d == 0``, ``0.5 <= k < 15``, same content: a stuck counter
                     (the same frame within half a period is a network duplicate)
 counter_ahead       ``d > k + 1.5`` and ``k < 14``: the counter ran ahead of the      3 / 1 s
                     clock (random counters, interleaved sources). A frame up to 3
-                    counts *behind*, within 3 periods of the newer one, is a late
-                    (reordered) frame, and a counter behind the clock is a sender that
-                    stalled and catches up: neither is an anomaly.
+                    counts *behind* whose counter the stream skipped within 3 periods
+                    is a late (reordered) frame, and a counter behind the clock is a
+                    sender that stalled and catches up: neither is an anomaly.
 too_many_frames     more frames than the period allows: a token bucket of             3 / 1 s
                     ``burst_s`` worth of frames refilled at ``rate_margin`` (1.25)
                     per period (a wrong period, or a second source)
@@ -212,8 +212,9 @@ class PlausibilityCheck:
         return None
 
 
-#: A frame this many counts behind the last one, arriving within as many periods, is late (a
-#: reordered frame the checker drops), not evidence of a second source.
+#: A frame up to this many counts behind the last one, whose counter the stream skipped within
+#: as many periods, is late (a reordered frame the checker drops), not evidence of a second
+#: source.
 LATE_COUNTS: Final = 3
 #: Counter steps that must agree before a foreign sender's period is adopted, and its bounds.
 LEARN_STEPS: Final = 32
@@ -277,7 +278,7 @@ class _Track:
 
     __slots__ = ("last_counter", "last_t", "last_payload", "pending", "pending_t",
                  "tokens", "tokens_t", "expected", "received", "first_t", "lost_by_counter",
-                 "steps", "learnt_period_s")
+                 "steps", "learnt_period_s", "missing")
 
     def __init__(self) -> None:
         self.last_counter: int | None = None
@@ -293,6 +294,8 @@ class _Track:
         self.lost_by_counter = 0
         self.steps: list[float] = []  # seconds per counter step, while learning the period
         self.learnt_period_s: float | None = None
+        #: counters skipped by accepted frames (lost or still on their way), and when
+        self.missing: dict[int, float] = {}
 
 
 class _WheelState:
@@ -447,8 +450,14 @@ class StreamMonitor:
                         f"two frames with counter {counter} and different content "
                         f"{(t_s - track.last_t) * 1000:.1f} ms apart")
             return IntegrityReason.REPEATED, f"counter {counter} repeated"
-        if COUNTER_MODULUS - d <= LATE_COUNTS and k < LATE_COUNTS:
-            return None, ""  # a frame a few counts behind, just after a newer one: late
+        missed_t = track.missing.get(counter)
+        if (COUNTER_MODULUS - d <= LATE_COUNTS and missed_t is not None
+                and t_s - missed_t < LATE_COUNTS * period):
+            # A counter the stream skipped a moment ago, arriving now: a late (reordered)
+            # frame. A second source's frames a few counts behind reuse counters the stream
+            # has already had, and stay evidence.
+            del track.missing[counter]
+            return None, ""
         if k < cfg.unverifiable_periods and d > k + cfg.ahead_tolerance:
             return (IntegrityReason.COUNTER_AHEAD,
                     f"counter {track.last_counter} -> {counter} in {k:.1f} periods")
@@ -479,7 +488,16 @@ class StreamMonitor:
             track.expected += (t_s - track.last_t) / period
         track.received += 1
         track.lost_by_counter += lost
-        track.last_counter = frame[6] & 0x0F
+        counter = frame[6] & 0x0F
+        if track.last_counter is not None:
+            step = (counter - track.last_counter) % COUNTER_MODULUS
+            if 1 < step <= LATE_COUNTS + 1:
+                for k in range(1, step):
+                    track.missing[(track.last_counter + k) % COUNTER_MODULUS] = t_s
+            if len(track.missing) > COUNTER_MODULUS:
+                track.missing.clear()
+        track.missing.pop(counter, None)
+        track.last_counter = counter
         track.last_t = max(t_s, track.last_t)
         track.last_payload = frame[:6]
 

@@ -195,5 +195,7 @@ def test_a_short_on_rover_3_is_confirmed_across_namespaces(netns: Namespaces,
         if_a, if_b = f"{netns.tag}{a}{k}", f"{netns.tag}{b}{k}"
         rx_a, tx_a = delta(a, if_a)
         rx_b, tx_b = delta(b, if_b)
-        assert tx_a > 100 and tx_b > 100          # the telemetry went this way
+        # the telemetry went this way (one direction carries it, the other mostly TCP
+        # acknowledgements, which a loaded machine coalesces)
+        assert tx_a > 0 and tx_b > 0 and tx_a + tx_b > 100
         assert (rx_b, rx_a) == (tx_a, tx_b)
