@@ -50,8 +50,9 @@ def canonical_time_s(t_s: float) -> float:
 @dataclass(frozen=True)
 class PipelineEvent:
     """What one frame (or a silent tick) gave: telemetry time ``t_s`` (s), the decoded sample
-    (None for a tick or a rejected frame), the wheel's detector verdict after this sample (None
-    unless a MotorSample reached the detector) and the alert transitions it caused."""
+    (None for a tick or a rejected frame), the wheel's :class:`~ground_station.fdi.WheelDiagnosis`
+    after the sample the detector has just used (None unless a MotorSample reached it) and the
+    alert transitions it caused."""
 
     t_s: float
     sample: Sample | None
