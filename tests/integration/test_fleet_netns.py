@@ -184,8 +184,23 @@ def test_a_short_on_rover_3_is_confirmed_across_namespaces(netns: Namespaces,
     for role in netns.names:
         assert netns.links(role) == {"lo", *netns.veths[role]}
         assert "default" not in netns.exec(role, "ip", "route").stdout
-    # every packet our veth ends sent over the test window reached the other end
-    after = {role: netns.counters(role) for role in netns.names}
+    # every packet our veth ends sent over the test window reached the other end. The ends
+    # are read one after another, and the kernel may still send (a FIN, a neighbour probe)
+    # between two reads: take the counters once two whole readings agree.
+    def reading() -> dict[str, dict[str, tuple[int, int]]]:
+        return {role: netns.counters(role) for role in netns.names}
+
+    after = reading()
+
+    def quiet() -> bool:  # nothing moved between two whole readings: a consistent one
+        nonlocal after
+        again = reading()
+        if again == after:
+            return True
+        after = again
+        return False
+
+    assert wait_for(quiet, 10.0), "the veth counters kept moving"
 
     def delta(role: str, ifname: str) -> tuple[int, int]:
         (rx0, tx0), (rx1, tx1) = before[role][ifname], after[role][ifname]
