@@ -135,6 +135,11 @@ class MotorEstimator:
         self._var_i = self._var_w = 0.0  # per-sample sensor noise of I and w (running)
         self._outliers = 0
         self._noise_blocks = 0
+        #: Blocks learnt since the last :meth:`widen` (or reset).
+        self.blocks_since_widen = 0
+        #: Mean current (A) and speed (rad/s) of the latest complete block.
+        self.block_current_a = 0.0
+        self.block_speed_rad_s = 0.0
         self._clear_block()
 
     def _clear_block(self) -> None:
@@ -162,6 +167,7 @@ class MotorEstimator:
         off along the direction the drive does not excite.
         """
         self._prr, self._pkk, self._prk = self._cap_r, self._cap_k, 0.0
+        self.blocks_since_widen = 0
         self._clear_block()
 
     def update(self, t_s: float, current_a: float, speed_rad_s: float, voltage_v: float,
@@ -188,6 +194,8 @@ class MotorEstimator:
             return False
         n = self._n
         i_m, w_m, v_m = self._si / n, self._sw / n, self._sv / n
+        self.block_current_a = i_m
+        self.block_speed_rad_s = w_m
         # Noise variances of the block means of I and w, from first differences (a smooth
         # signal barely moves from one sample to the next; white noise doubles its variance).
         # A transient inside a block (a step of current) also moves the differences: each
@@ -243,6 +251,7 @@ class MotorEstimator:
         self._prk -= k0 * px1
         self._pkk -= k1 * px1
         self._blocks += 1
+        self.blocks_since_widen += 1
         return True
 
     def _predict(self, t_s: float) -> None:
@@ -313,3 +322,150 @@ def assess(est: ParameterEstimate, motor: NominalMotor = TABLE_I,
         s_d = math.hypot(sr / r_ref, tol)
         return Assessment(ShortModel.A, min(max(ratio, 0.0), max_ratio), s_d, z_r, z_k, ambient)
     return Assessment(None, None, None, z_r, z_k, ambient)
+
+
+@dataclass(frozen=True)
+class DriftConfig:
+    """Settings of :class:`ResistanceDrift` (telemetry seconds)."""
+
+    #: Blocks averaged into the wheel's reference ratio to its peers, once the ratio's own
+    #: 1-sigma is below ``reference_sigma_rel``.
+    reference_blocks: int = 20
+    reference_sigma_rel: float = 0.01
+    #: How far R may read low for reasons other than a short and heat, relative (model
+    #: error; the estimates' wander with the operating point is about +-1 % on healthy
+    #: drives, mostly along the R-Ke direction the test below does not look along).
+    floor_rel: float = 0.01
+    #: How far Ke may read low without a short, relative (the estimate's wander along the
+    #: direction the drive excites; Ke itself does not move with temperature).
+    emf_floor_rel: float = 0.005
+    #: Time constant of the squared current whose peak bounds how hot a winding can have
+    #: been (s): a first-order lag from zero, faster than a small motor's winding (tens of
+    #: seconds), so its peak overstates the rise rather than misses it.
+    heat_tau_s: float = 10.0
+
+
+class ResistanceDrift:
+    """A wheel's resistance against the rover's other wheels, against where it started.
+
+    The absolute band cannot tell a Model A short below about 22 % from a cold winding when no
+    temperature is known (the ambient range is wide). The wheels of one rover share the
+    ambient, though, so ``q = R / median(R of the others)`` does not move with the weather,
+    and its manufacturing spread is learnt once (``reference``). What can still lower ``q``
+    without a short is this winding cooling, or the others heating, after the reference was
+    learnt: by at most the copper coefficient times the largest rise the rover's load implies
+    (``max_winding_rise_k * (I / I_rated)^2`` at the peak of the smoothed ``I^2`` of any wheel
+    seen so far; a rover that was bogged down before the monitor started is not covered). With
+    a temperature reading R is compensated and only the floor remains. A ``q`` confidently
+    below ``reference * (1 - allowance)`` with Ke in its band is a Model A short with
+    ``delta = 1 - q / reference`` (relative to the wheel's own start: a short already there
+    then is the absolute band's to see).
+    """
+
+    def __init__(self, motor: NominalMotor = TABLE_I, config: DriftConfig | None = None) -> None:
+        self.motor = motor
+        self.config = config or DriftConfig()
+        self.reference: float | None = None
+        self.reference_sigma = 0.0
+        #: The shorted fraction (Model A) the latest judgement saw, confident or not (0 before
+        #: the reference).
+        self.last_ratio = 0.0
+        self._ref_n = 0
+        self._ref_w = self._ref_wq = self._ref_wk = self._ref_sk = 0.0
+        self._emf_reference_sigma = 0.0
+        #: The wheel's Ke when the reference was learnt (V s/rad), or None before.
+        self.emf_reference: float | None = None
+        self._i2 = 0.0
+        self.peak_i2 = 0.0
+        self._t: float | None = None
+
+    def load(self, t_s: float, current_a: float) -> None:
+        """The wheel's block-mean current at ``t_s``: its smoothed square and that's peak."""
+        if self._t is not None and t_s > self._t:
+            a = min((t_s - self._t) / self.config.heat_tau_s, 1.0)
+            self._i2 += a * (current_a * current_a - self._i2)
+        if self._t is None or t_s > self._t:
+            self._t = t_s
+        if self._i2 > self.peak_i2:
+            self.peak_i2 = self._i2
+
+    def heat_allowance(self, peak_i2: float, temperature_known: bool) -> float:
+        """Relative fall of ``q`` that heat can explain, given the rover's peak ``I^2``."""
+        m, c = self.motor, self.config
+        if temperature_known:
+            return c.floor_rel
+        rise_k = m.max_winding_rise_k * min(peak_i2 / (m.rated_current_a ** 2), 1.0)
+        return c.floor_rel + m.resistance_temp_coeff_per_k * rise_k
+
+    def emf_risen(self, est: ParameterEstimate, sigmas: float = 3.0) -> bool:
+        """Ke confidently above the wheel's own reference: no short raises Ke, so an estimate
+        that says so (one still re-learning after a change, along the direction the drive
+        does not excite) supports no verdict."""
+        k_ref = self.emf_reference
+        if k_ref is None:
+            return False
+        return (est.emf_constant_v_s_rad
+                > k_ref * (1.0 + self.config.floor_rel) + sigmas * est.emf_sigma_v_s_rad)
+
+    def judge(self, est: ParameterEstimate, peer_ohm: float | None, peer_sigma_ohm: float,
+              allowance: float, current_a: float, speed_rad_s: float,
+              decide_sigma: float = 4.0, max_ratio: float = 0.95) -> Assessment | None:
+        """A Model A verdict, or None (no peers, nothing confident).
+
+        Two tests. Against the wheel's own reference (once learnt): the voltage the wheel
+        falls short of its healthy self at the present operating point ``(current_a,
+        speed_rad_s)``, ``d = (r_h - R) I + (Ke_ref - Ke) w`` with ``r_h = reference *
+        peer_ohm``, in units of ``r_h I``. At one operating point the drive excites only that
+        combination of R and Ke: the estimate may put a falling R partly into Ke, and ``d``
+        is what the data determine. And, for a short that was already there when the
+        reference was learnt, ``q`` against the widest manufacturing spread of two motors,
+        ``(1 - tol) / (1 + tol)``. ``peer_ohm`` / ``peer_sigma_ohm``: the others' median R
+        and its 1-sigma.
+        """
+        if peer_ohm is None or peer_ohm <= 0.0 or est.resistance_ohm <= 0.0:
+            return None
+        q = est.resistance_ohm / peer_ohm
+        s_q = q * math.hypot(est.resistance_sigma_ohm / est.resistance_ohm,
+                             peer_sigma_ohm / peer_ohm)
+        c = self.config
+        if self._ref_n < c.reference_blocks and s_q < c.reference_sigma_rel * q:
+            w = 1.0 / (s_q * s_q)
+            self._ref_w += w
+            self._ref_wq += w * q
+            self._ref_wk += w * est.emf_constant_v_s_rad
+            self._ref_sk += est.emf_sigma_v_s_rad
+            self._ref_n += 1
+            if self._ref_n == c.reference_blocks:
+                self.reference = self._ref_wq / self._ref_w
+                self.emf_reference = self._ref_wk / self._ref_w
+                # The blocks' errors are correlated (one filter): no 1/n gain.
+                self.reference_sigma = math.sqrt(self._ref_n / self._ref_w)
+                self._emf_reference_sigma = self._ref_sk / self._ref_n
+        tol = self.motor.tolerance_rel
+        ref, k_ref = self.reference, self.emf_reference
+        if ref is not None and k_ref is not None and abs(current_a) > 0.0:
+            r_h = ref * peer_ohm
+            i, w = abs(current_a), speed_rad_s if current_a > 0 else -speed_rad_s
+            d = (r_h - est.resistance_ohm) * i + (k_ref - est.emf_constant_v_s_rad) * w
+            sr, sk = est.resistance_sigma_ohm, est.emf_sigma_v_s_rad
+            var = (i * i * sr * sr + w * w * sk * sk + 2.0 * i * w * est.correlation * sr * sk
+                   + (i * self.reference_sigma * peer_ohm) ** 2
+                   + (i * ref * peer_sigma_ohm) ** 2 + (w * self._emf_reference_sigma) ** 2)
+            # Heat may lower R by the allowance; Ke's estimate wanders by the floor.
+            slack = allowance * r_h * i + c.emf_floor_rel * k_ref * abs(w)
+            ratio = d / (r_h * i)
+            self.last_ratio = ratio
+            z_ref = (d - slack) / math.sqrt(max(var, 1e-18))
+            if z_ref >= decide_sigma:
+                s_d = math.sqrt(max(var, 0.0)) / (r_h * i)
+                s_d = math.hypot(s_d, slack / (r_h * i))
+                return Assessment(ShortModel.A, min(max(ratio, 0.0), max_ratio), s_d, z_ref,
+                                  0.0, not est.temperature_known)
+        spread = (1.0 - tol) / (1.0 + tol) * (1.0 - allowance)
+        z_spread = (spread - q) / s_q if s_q > 0.0 else 0.0
+        if z_spread >= decide_sigma:
+            # Outside any healthy pair: delta against the others, up to their spread.
+            s_d = math.hypot(s_q, math.sqrt(2.0) * tol, allowance)
+            return Assessment(ShortModel.A, min(max(1.0 - q, 0.0), max_ratio), s_d, z_spread,
+                              0.0, not est.temperature_known)
+        return None

@@ -47,7 +47,14 @@ from ground_station.detector import (
     WheelVerdict,
 )
 from ground_station.errors import ConfigError, WheelError
-from ground_station.estimator import Assessment, EstimatorConfig, MotorEstimator, assess
+from ground_station.estimator import (
+    Assessment,
+    DriftConfig,
+    EstimatorConfig,
+    MotorEstimator,
+    ResistanceDrift,
+    assess,
+)
 from ground_station.intermittent import IntermittencyTracker
 from ground_station.lifecycle import AlertLifecycle, AlertSequence, LifecycleConfig, Phase
 from protocols.alerts import AlertKind, AlertRecord, AlertState
@@ -87,8 +94,14 @@ class FdiConfig:
     #: The parameter estimator; the nominal motor every wheel is judged against is
     #: ``detector.motor``.
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    #: Each wheel's resistance against the rover's other wheels (a short growing too slowly
+    #: for the change test, without a temperature reading).
+    drift: DriftConfig = field(default_factory=DriftConfig)
     #: Consecutive estimator blocks outside the nominal band before that counts as a short.
     nominal_hold_blocks: int = 5
+    #: Blocks the estimator must have learnt since it last forgot (a change, a re-learn)
+    #: before its estimate is judged at all.
+    settle_blocks: int = 10
     #: An intermittent short stays open this long after its last shorted sample.
     intermittent_hold_s: float = 5.0
     short_lifecycle: LifecycleConfig = field(default_factory=LifecycleConfig)
@@ -255,6 +268,8 @@ class _Wheel:
         self.ratio: float | None = None
         self.estimator = MotorEstimator(config.detector.motor, config.estimator)
         self.assessment: Assessment | None = None
+        self.drift = ResistanceDrift(config.detector.motor, config.drift)
+        self.drift_before_change = 0.0
         self.nominal_run = 0
         self.last_nominal: Assessment | None = None
         self.changed = False
@@ -336,15 +351,16 @@ class RoverFdi:
         # re-learns the changed motor instead of smearing the step over the wrong parameter.
         change = verdict.status is WheelStatus.FAULT
         if change and not ws.changed:
+            # How far R had already fallen against the other wheels: the change test's
+            # baseline may have followed that much of a short that grew into it.
+            ws.drift_before_change = max(ws.drift.last_ratio, 0.0)
             ws.estimator.widen()
             ws.nominal_run = 0
         ws.changed = change
         # The estimator weighs blocks by the differences' noise: the test's own level may
         # carry a short that was there while the baseline was learnt.
         if ws.estimator.update(t_s, current_a, speed_rad_s, voltage_v, verdict.noise_fast_v):
-            ws.assessment = assess(ws.estimator.estimate, self.config.detector.motor,
-                                   self.config.estimator.decide_sigma,
-                                   self.config.detector.max_ratio, self._peer_resistance(ws))
+            ws.assessment = self._assess(ws, t_s)
             ws.nominal_run = ws.nominal_run + 1 if ws.assessment.model is not None else 0
         nominal = (ws.assessment if ws.nominal_run >= self.config.nominal_hold_blocks
                    else None)
@@ -353,6 +369,9 @@ class RoverFdi:
         elif ws.short.state is None:
             ws.last_nominal = None
         model, ratio, log_odds, ready = self._model_choice(ws, verdict, t_s)
+        if change and model is ShortModel.A and ratio is not None:
+            # The change fit's delta is relative to the baseline at the change point.
+            ratio = 1.0 - (1.0 - ws.drift_before_change) * (1.0 - ratio)
         named_by = nominal or ws.last_nominal
         if named_by is not None:
             # The estimate outside the band (or, while the alert is open and the estimate has
@@ -430,18 +449,54 @@ class RoverFdi:
             ratio = min(max(on_ratio, 0.0), self.config.detector.max_ratio)
         return voted, ratio, True, "intermittent", ws.tracker.duty
 
-    def _peer_resistance(self, ws: _Wheel) -> float | None:
+    def _assess(self, ws: _Wheel, t_s: float) -> Assessment:
+        """The wheel's estimate against the nominal band, else against its own start
+        relative to the other wheels (:class:`~ground_station.estimator.ResistanceDrift`)."""
+        cfg = self.config
+        est = ws.estimator.estimate
+        ws.drift.load(t_s, ws.estimator.block_current_a)
+        peer, peer_sigma = self._peer_resistance(ws)
+        # Hysteresis: a verdict that stands is kept down to half the sigmas, so an estimate
+        # near the line does not clear and raise the alert in turn.
+        sigma = cfg.estimator.decide_sigma
+        if ws.nominal_run >= cfg.nominal_hold_blocks:
+            sigma *= 0.5
+        verdict = assess(est, cfg.detector.motor, sigma, cfg.detector.max_ratio, peer)
+        if ws.estimator.blocks_since_widen < cfg.settle_blocks or (
+                verdict.model is ShortModel.A and ws.drift.emf_risen(est)):
+            # Re-learning after a change (a handful of blocks fit many motors), or an
+            # estimate no short explains: no verdict from it yet.
+            return Assessment(None, None, None, verdict.z_resistance, verdict.z_emf,
+                              verdict.ambient_bound)
+        if verdict.model is not None or verdict.z_emf > -2.0:
+            return verdict  # a verdict already, or Ke not confidently in its band
+        peak_i2 = max(o.drift.peak_i2 for o in self._wheels.values())
+        allowance = ws.drift.heat_allowance(peak_i2, est.temperature_known)
+        drifted = ws.drift.judge(est, peer, peer_sigma, allowance,
+                                 ws.estimator.block_current_a, ws.estimator.block_speed_rad_s,
+                                 sigma, cfg.detector.max_ratio)
+        if drifted is None or ws.drift.emf_risen(est):
+            return verdict
+        return drifted
+
+    def _peer_resistance(self, ws: _Wheel) -> tuple[float | None, float]:
         """Median resistance estimate of the rover's other wheels that are judged healthy and
-        well estimated (they share the ambient), or None with fewer than two."""
+        well estimated (they share the ambient) and its 1-sigma, or None with fewer than two."""
         tol = self.config.detector.motor.tolerance_rel * self.config.detector.motor.resistance_ohm
-        vals = sorted(
-            o.estimator.estimate.resistance_ohm for o in self._wheels.values()
-            if o is not ws and o.assessment is not None and o.assessment.model is None
-            and o.estimator.estimate.resistance_sigma_ohm < tol)
-        if len(vals) < 2:
-            return None
-        mid = len(vals) // 2
-        return vals[mid] if len(vals) % 2 else 0.5 * (vals[mid - 1] + vals[mid])
+        peers = sorted(
+            (o.estimator.estimate for o in self._wheels.values()
+             if o is not ws and o.assessment is not None and o.assessment.model is None
+             and o.estimator.estimate.resistance_sigma_ohm < tol),
+            key=lambda e: e.resistance_ohm)
+        n = len(peers)
+        if n < 2:
+            return None, 0.0
+        vals = [e.resistance_ohm for e in peers]
+        mid = n // 2
+        median = vals[mid] if n % 2 else 0.5 * (vals[mid - 1] + vals[mid])
+        # The median of n estimates scatters about 1.25 / sqrt(n) times one estimate's sigma.
+        sigma = 1.25 * sum(e.resistance_sigma_ohm for e in peers) / n / math.sqrt(n)
+        return median, sigma
 
     def _model_choice(
         self, ws: _Wheel, verdict: WheelVerdict, t_s: float

@@ -25,13 +25,16 @@ from protocols.domain import ShortModel
 class IntermittencyConfig:
     """When a short counts as intermittent."""
 
-    on_sigma: float = 4.0
+    on_sigma: float = 3.0
     debounce: int = 2
     min_cycles: int = 2
     max_duty: float = 0.9
     min_samples: int = 20
     #: The shorted samples' mean residual must lie this many sigmas out.
-    separation_sigma: float = 6.0
+    separation_sigma: float = 4.5
+    #: A sample counts as "off" only where the short seen so far would lie this many sigmas
+    #: beyond ``on_sigma`` (it would have been seen as shorted).
+    off_margin_sigma: float = 1.5
 
 
 class IntermittencyTracker:
@@ -63,7 +66,7 @@ class IntermittencyTracker:
             # Not shorted, or shorted where the short cannot show (little current, a stop):
             # a sample counts as "off" only where the short seen so far would stand out.
             expected = -self._ea / self._aa * abs(resistance_ohm * current_a)
-            if expected < 2.0 * c.on_sigma * sigma_v:
+            if expected < (c.on_sigma + c.off_margin_sigma) * sigma_v:
                 return
         elif not on and self.shorted < 2:
             return  # before the first contacts nothing tells what "off" would look like

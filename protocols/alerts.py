@@ -53,8 +53,9 @@ class AlertState(Enum):
     CLEARED = "cleared"
 
 
-#: A confirmed short is re-reported (``updated``) when its ratio moves by this much.
-UPDATE_RATIO_STEP = 0.05
+#: A confirmed short is re-reported (``updated``) when its ratio moves by this much: half the
+#: +-0.05 an operator needs, so the latest record stays within it while a short grows.
+UPDATE_RATIO_STEP = 0.025
 
 FIELDS = ("rover", "wheel", "kind", "state", "model", "ratio", "t", "detail", "seq", "pattern",
           "duty")

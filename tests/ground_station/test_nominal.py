@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 
 from emulator.faults import FaultModel, Schedule, ShortCircuitFault
-from ground_station.estimator import MotorEstimator, ParameterEstimate, assess
+from ground_station.estimator import (
+    MotorEstimator,
+    ParameterEstimate,
+    ResistanceDrift,
+    assess,
+)
 from ground_station.fdi import RoverFdi
 from protocols.alerts import AlertKind, AlertRecord, AlertState
 from protocols.domain import ShortModel
@@ -90,6 +95,9 @@ CASES: list[list[ShortCircuitFault]] = [
     [ShortCircuitFault(1, FaultModel.A, 0.2, Schedule(onset_s=6.0)),  # two at once
      ShortCircuitFault(4, FaultModel.B, 0.1, Schedule(onset_s=6.0))],
     [ShortCircuitFault(2, FaultModel.A, 0.1)],  # power-on, inside the band without a temperature
+    # growing at 1.5 %/s from t = 2 s (delta 10 % at t = 8.67 s)
+    [ShortCircuitFault(4, FaultModel.A, 0.3, Schedule(onset_s=2.0, ramp_s=20.0))],
+    [ShortCircuitFault(3, FaultModel.A, 0.2)],  # power-on, outside any pair of healthy motors
 ]
 
 
@@ -199,3 +207,64 @@ def test_a_small_model_a_short_from_power_on_needs_the_winding_temperature(telem
     confirmed = [r for r in records if r.state is AlertState.CONFIRMED]
     assert confirmed and confirmed[0].t <= 5.0 and confirmed[0].model == "A"
     assert confirmed[0].ratio is not None and abs(confirmed[0].ratio - 0.1) <= 0.05
+
+
+def test_a_growing_model_a_short_is_confirmed_by_ten_percent_and_followed(telemetry) -> None:  # type: ignore[no-untyped-def]
+    # No temperature: the change test's baseline may follow a slow fall of R (a cooling
+    # winding), and the nominal band is wide; the wheel against its peers is not.
+    records = _shorts(telemetry[6])
+    assert {r.wheel for r in records} == {4}
+    named = [r for r in records if r.state in (AlertState.CONFIRMED, AlertState.UPDATED)]
+    assert named and named[0].state is AlertState.CONFIRMED
+    assert named[0].t <= 2.0 + 0.10 / 0.015  # by the time delta reaches 10 %
+    assert all(r.model == "A" for r in named)
+    for r in named:  # the reported delta follows the truth
+        assert r.ratio is not None and abs(r.ratio - 0.3 * (r.t - 2.0) / 20.0) <= 0.05
+
+
+def test_a_model_a_short_outside_any_healthy_pair_is_found_without_a_temperature(
+        telemetry) -> None:  # type: ignore[no-untyped-def]
+    records = _shorts(telemetry[7])
+    assert {r.wheel for r in records} == {3}
+    confirmed = [r for r in records if r.state is AlertState.CONFIRMED]
+    assert confirmed and confirmed[0].t <= 5.0 and confirmed[0].model == "A"
+    assert confirmed[0].ratio is not None and abs(confirmed[0].ratio - 0.2) <= 0.05
+
+
+def _judge_series(drift: ResistanceDrift, r_ohm: list[float], peer_ohm: float = 4.0,
+                  allowance: float = 0.02) -> list[object]:
+    # 0.4 A at 15 rad/s, Ke at its nominal value throughout (a Model A short leaves it alone)
+    return [drift.judge(_est(r, 0.35, sr=0.01), peer_ohm, 0.01, allowance, 0.4, 15.0)
+            for r in r_ohm]
+
+
+def test_the_drift_judge_against_the_wheels_own_start_and_against_its_peers() -> None:
+    # A wheel 3 % below its peers from the start (manufacturing) stays silent while steady,
+    # and is a Model A short once its R falls a further 15 %.
+    drift = ResistanceDrift()
+    verdicts = _judge_series(drift, [3.88] * 30)
+    assert drift.reference == pytest.approx(0.97) and not any(verdicts)
+    late = _judge_series(drift, [3.88 * 0.85] * 3)[-1]
+    assert late is not None and late.model is ShortModel.A  # type: ignore[attr-defined]
+    assert late.ratio == pytest.approx(0.15, abs=1e-9)  # type: ignore[attr-defined]
+    # 20 % below its peers from the first block: outside any healthy pair (+-5 % each).
+    first = ResistanceDrift()
+    got = _judge_series(first, [3.2])[-1]
+    assert got is not None and got.ratio == pytest.approx(0.2)  # type: ignore[attr-defined]
+    # 8 % below its peers is within what two healthy motors can differ by: nothing.
+    assert not any(_judge_series(ResistanceDrift(), [3.68] * 30))
+
+
+def test_heat_widens_what_the_drift_judge_accepts() -> None:
+    drift = ResistanceDrift()
+    _judge_series(drift, [4.0] * 30)
+    # A winding of a rover that has carried about the rated current may have been 60 K hotter:
+    # R 15 % lower than at the start is then no evidence of a short.
+    hot = drift.heat_allowance(TABLE_I.rated_current_a ** 2, temperature_known=False)
+    assert hot > 0.2
+    assert _judge_series(drift, [3.4] * 3, allowance=hot)[-1] is None
+    # Light driving (0.4 A) allows little; a known temperature allows only the floor.
+    light = drift.heat_allowance(0.4 ** 2, temperature_known=False)
+    assert light < 0.04
+    assert _judge_series(drift, [3.4] * 3, allowance=light)[-1] is not None
+    assert drift.heat_allowance(1.0, temperature_known=True) == drift.config.floor_rel
