@@ -110,6 +110,9 @@ class Assessment:
     z_resistance: float
     z_emf: float
     ambient_bound: bool
+    #: The verdict compares the wheel with its own start against the rover's other wheels
+    #: (:class:`ResistanceDrift`), not with the nominal band.
+    relative: bool = False
 
 
 class MotorEstimator:
@@ -407,10 +410,33 @@ class ResistanceDrift:
         return (est.emf_constant_v_s_rad
                 > k_ref * (1.0 + self.config.floor_rel) + sigmas * est.emf_sigma_v_s_rad)
 
+    @staticmethod
+    def _choose(dr: float, dk: float, r_h: float, k_h: float, p_rr: float, p_kk: float,
+                p_rk: float, margin: float) -> ShortModel | None:
+        """A or B from the fall ``(dr, dk)`` of (R, Ke) with covariance ``p``: each model's
+        least-squares misfit along its own direction, ``(r_h, 0)`` or ``(r_h, 2 k_h)``."""
+        det = p_rr * p_kk - p_rk * p_rk
+        if det <= 0.0:
+            return None
+        a, b, cc = p_kk / det, -p_rk / det, p_rr / det  # inverse covariance
+
+        def misfit(u0: float, u1: float) -> float:
+            upu = a * u0 * u0 + 2.0 * b * u0 * u1 + cc * u1 * u1
+            upd = a * u0 * dr + b * (u0 * dk + u1 * dr) + cc * u1 * dk
+            return -upd * upd / upu if upu > 0.0 else 0.0
+
+        log_odds = 0.5 * (misfit(r_h, 2.0 * k_h) - misfit(r_h, 0.0))
+        if log_odds >= margin:
+            return ShortModel.A
+        if log_odds <= -margin:
+            return ShortModel.B
+        return None
+
     def judge(self, est: ParameterEstimate, peer_ohm: float | None, peer_sigma_ohm: float,
               allowance: float, current_a: float, speed_rad_s: float,
-              decide_sigma: float = 4.0, max_ratio: float = 0.95) -> Assessment | None:
-        """A Model A verdict, or None (no peers, nothing confident).
+              decide_sigma: float = 4.0, max_ratio: float = 0.95, model_margin: float = 2.0
+              ) -> Assessment | None:
+        """A Model A or B verdict, or None (no peers, nothing confident, model undecided).
 
         Two tests. Against the wheel's own reference (once learnt): the voltage the wheel
         falls short of its healthy self at the present operating point ``(current_a,
@@ -446,26 +472,40 @@ class ResistanceDrift:
         if ref is not None and k_ref is not None and abs(current_a) > 0.0:
             r_h = ref * peer_ohm
             i, w = abs(current_a), speed_rad_s if current_a > 0 else -speed_rad_s
-            d = (r_h - est.resistance_ohm) * i + (k_ref - est.emf_constant_v_s_rad) * w
+            dr, dk = r_h - est.resistance_ohm, k_ref - est.emf_constant_v_s_rad
+            d = dr * i + dk * w
             sr, sk = est.resistance_sigma_ohm, est.emf_sigma_v_s_rad
-            var = (i * i * sr * sr + w * w * sk * sk + 2.0 * i * w * est.correlation * sr * sk
-                   + (i * self.reference_sigma * peer_ohm) ** 2
-                   + (i * ref * peer_sigma_ohm) ** 2 + (w * self._emf_reference_sigma) ** 2)
+            p_rr = sr * sr + (self.reference_sigma * peer_ohm) ** 2 + (ref * peer_sigma_ohm) ** 2
+            p_kk = sk * sk + self._emf_reference_sigma ** 2
+            p_rk = est.correlation * sr * sk
+            var = i * i * p_rr + w * w * p_kk + 2.0 * i * w * p_rk
             # Heat may lower R by the allowance; Ke's estimate wanders by the floor.
             slack = allowance * r_h * i + c.emf_floor_rel * k_ref * abs(w)
             ratio = d / (r_h * i)
             self.last_ratio = ratio
             z_ref = (d - slack) / math.sqrt(max(var, 1e-18))
             if z_ref >= decide_sigma:
-                s_d = math.sqrt(max(var, 0.0)) / (r_h * i)
-                s_d = math.hypot(s_d, slack / (r_h * i))
-                return Assessment(ShortModel.A, min(max(ratio, 0.0), max_ratio), s_d, z_ref,
-                                  0.0, not est.temperature_known)
+                # Which model moved (R, Ke) this way: Model A lowers R alone, Model B both, Ke
+                # by (2 - delta) delta. Least squares in the estimate's own metric; where the
+                # drive has not yet told R from Ke both fit, and the verdict waits.
+                model = self._choose(dr, dk, r_h, k_ref, p_rr + (c.floor_rel * r_h) ** 2,
+                                     p_kk + (c.emf_floor_rel * k_ref) ** 2, p_rk, model_margin)
+                if model is None:
+                    return None
+                if model is ShortModel.B:
+                    ratio = d / (r_h * i + 2.0 * k_ref * abs(w))
+                    ratio = d / (r_h * i + (2.0 - ratio) * k_ref * abs(w))
+                    scale = r_h * i + 2.0 * k_ref * abs(w)
+                else:
+                    scale = r_h * i
+                s_d = math.hypot(math.sqrt(max(var, 0.0)), slack) / scale
+                return Assessment(model, min(max(ratio, 0.0), max_ratio), s_d, z_ref, 0.0,
+                                  not est.temperature_known, relative=True)
         spread = (1.0 - tol) / (1.0 + tol) * (1.0 - allowance)
         z_spread = (spread - q) / s_q if s_q > 0.0 else 0.0
         if z_spread >= decide_sigma:
             # Outside any healthy pair: delta against the others, up to their spread.
             s_d = math.hypot(s_q, math.sqrt(2.0) * tol, allowance)
             return Assessment(ShortModel.A, min(max(1.0 - q, 0.0), max_ratio), s_d, z_spread,
-                              0.0, not est.temperature_known)
+                              0.0, not est.temperature_known, relative=True)
         return None

@@ -373,6 +373,12 @@ class RoverFdi:
             # The change fit's delta is relative to the baseline at the change point.
             ratio = 1.0 - (1.0 - ws.drift_before_change) * (1.0 - ratio)
         named_by = nominal or ws.last_nominal
+        if (named_by is not None and named_by.relative and change and ready
+                and model is not None and model is not named_by.model):
+            # The change test has decided the model (with the torque balance) and the
+            # comparison with the wheel's start says otherwise: that comparison rests on an
+            # estimate that was re-learning through the change, the test on the change itself.
+            named_by = None
         if named_by is not None:
             # The estimate outside the band (or, while the alert is open and the estimate has
             # lost its certainty, e.g. at a standstill, its last such verdict) names the model
@@ -474,7 +480,7 @@ class RoverFdi:
         allowance = ws.drift.heat_allowance(peak_i2, est.temperature_known)
         drifted = ws.drift.judge(est, peer, peer_sigma, allowance,
                                  ws.estimator.block_current_a, ws.estimator.block_speed_rad_s,
-                                 sigma, cfg.detector.max_ratio)
+                                 sigma, cfg.detector.max_ratio, cfg.detector.model_margin)
         if drifted is None or ws.drift.emf_risen(est):
             return verdict
         return drifted

@@ -268,3 +268,17 @@ def test_heat_widens_what_the_drift_judge_accepts() -> None:
     assert light < 0.04
     assert _judge_series(drift, [3.4] * 3, allowance=light)[-1] is not None
     assert drift.heat_allowance(1.0, temperature_known=True) == drift.config.floor_rel
+
+
+def test_the_drift_judge_names_the_model_by_how_r_and_ke_fell() -> None:
+    drift = ResistanceDrift()
+    _judge_series(drift, [4.0] * 30)
+    # R 5 % and Ke 9.75 % lower: Model B's signature, (1 - delta) and (1 - delta)^2.
+    b = drift.judge(_est(3.8, 0.35 * 0.95 ** 2, sr=0.01), 4.0, 0.01, 0.02, 0.4, 15.0)
+    assert b is not None and b.model is ShortModel.B and b.ratio == pytest.approx(0.05, abs=0.005)
+    # R 15 % lower, Ke where it was: Model A.
+    a = drift.judge(_est(3.4, 0.35, sr=0.01), 4.0, 0.01, 0.02, 0.4, 15.0)
+    assert a is not None and a.model is ShortModel.A and a.ratio == pytest.approx(0.15)
+    # A fall the estimate cannot place between R and Ke (wide, correlated) waits.
+    vague = ParameterEstimate(0.0, 3.7, 0.343, 0.3, 0.02, -0.99, False, 100)
+    assert drift.judge(vague, 4.0, 0.01, 0.02, 0.4, 15.0) is None
