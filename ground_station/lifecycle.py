@@ -191,6 +191,13 @@ class AlertLifecycle:
         if t_s < self._t_last:
             t_s = self._t_last
         c = self.config
+        if not active and self._active is False and self.phase is Phase.IDLE:
+            # Idle and quiet (most calls): nothing can happen but the clock and the tokens.
+            if self._t_last > -math.inf:
+                self._tokens = min(float(c.burst),
+                                   self._tokens + (t_s - self._t_last) / c.refill_s)
+            self._t_last = t_s
+            return None
         if self._t_last > -math.inf:
             self._tokens = min(float(c.burst), self._tokens + (t_s - self._t_last) / c.refill_s)
         self._t_last = t_s
