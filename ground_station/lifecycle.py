@@ -65,7 +65,10 @@ class LifecycleConfig:
     """Hold times (telemetry seconds) and the rate limit of one channel."""
 
     confirm_hold_s: float = 0.2
-    confirm_max_s: float = 1.0
+    #: The longest a suspicion waits for a decisive model before it is confirmed with the
+    #: best one so far: the torque balance's last look is 0.8 s after the change point, and
+    #: an operator wants the model within 1 s.
+    confirm_max_s: float = 0.9
     drop_hold_s: float = 0.5
     clear_hold_s: float = 2.0
     rearm_s: float = 2.0
