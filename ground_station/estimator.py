@@ -354,15 +354,15 @@ class ResistanceDrift:
     The absolute band cannot tell a Model A short below about 22 % from a cold winding when no
     temperature is known (the ambient range is wide). The wheels of one rover share the
     ambient, though, so ``q = R / median(R of the others)`` does not move with the weather,
-    and its manufacturing spread is learnt once (``reference``). What can still lower ``q``
-    without a short is this winding cooling, or the others heating, after the reference was
-    learnt: by at most the copper coefficient times the largest rise the rover's load implies
-    (``max_winding_rise_k * (I / I_rated)^2`` at the peak of the smoothed ``I^2`` of any wheel
-    seen so far; a rover that was bogged down before the monitor started is not covered). With
-    a temperature reading R is compensated and only the floor remains. A ``q`` confidently
-    below ``reference * (1 - allowance)`` with Ke in its band is a Model A short with
-    ``delta = 1 - q / reference`` (relative to the wheel's own start: a short already there
-    then is the absolute band's to see).
+    and its manufacturing spread is learnt once (``reference``, with the wheel's Ke then). What
+    can still lower ``q`` without a short is this winding cooling, or the others heating, after
+    the reference was learnt: by at most the copper coefficient times the largest rise the
+    rover's load implies (``max_winding_rise_k * (I / I_rated)^2`` at the peak of the smoothed
+    ``I^2`` of any wheel seen so far; a rover that was bogged down before the monitor started
+    is not covered). With a temperature reading R is compensated and only the floor remains.
+    :meth:`judge` tests the voltage the wheel falls short of its reference at the present
+    operating point, and names the model from how R and Ke fell; a short already there when
+    the reference was learnt is seen only if ``q`` lies below any healthy pair of motors.
     """
 
     def __init__(self, motor: NominalMotor = TABLE_I, config: DriftConfig | None = None) -> None:

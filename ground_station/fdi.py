@@ -123,6 +123,12 @@ class FdiConfig:
     use_torque_balance: bool = True
     torque_after_s: float = 0.25
     torque_final_s: float = 0.8
+    #: A last look this long after the change point: a short that ramps up over seconds has
+    #: moved the balance little at the first two (0 disables it).
+    torque_late_s: float = 2.0
+    #: The largest |ln P(A)/P(B)| the electrical fits alone may contribute (see
+    #: :meth:`RoverFdi._model_choice`).
+    electrical_odds_cap: float = 20.0
     torque_before_s: float = 1.0
     torque_skip_s: float = 0.05
     torque_sigma_nm: float = 0.008
@@ -509,7 +515,12 @@ class RoverFdi:
     ) -> tuple[ShortModel | None, float | None, float, bool]:
         """Electrical log-odds of the wheel's detector, plus the rover torque balance."""
         margin = self.config.detector.model_margin
-        log_odds = verdict.model_log_odds
+        # The electrical evidence separates the models by how I varies against w since the
+        # change; a short whose shape the fits do not have (a ramp that stops) piles up
+        # misfit into thousands of nats for either side. It counts for at most
+        # electrical_odds_cap, so the torque balance, which sees Kt directly, can outvote it.
+        cap = self.config.electrical_odds_cap
+        log_odds = min(max(verdict.model_log_odds, -cap), cap)
         change = verdict.change_t_s
         if verdict.model is None or change is None or not self.config.use_torque_balance:
             return verdict.model, verdict.ratio, log_odds, abs(log_odds) >= margin
@@ -519,9 +530,12 @@ class RoverFdi:
             ws.torque_llr = None
             ws.torque_tried = False
             ws.torque_looks = 0
-        # The balance is read early (torque_after_s) and once more with the longer window
-        # (torque_final_s); the early look decides only where it is decisive on its own.
-        looks = (cfg.torque_after_s, cfg.torque_final_s)
+        # The balance is read early (torque_after_s), once more with the longer window
+        # (torque_final_s), and a last time at torque_late_s for a short that ramps up; the
+        # early look decides only where it is decisive on its own.
+        looks: tuple[float, ...] = (cfg.torque_after_s, cfg.torque_final_s)
+        if cfg.torque_late_s > cfg.torque_final_s:
+            looks += (cfg.torque_late_s,)
         if ws.torque_looks < len(looks) and t_s >= change + looks[ws.torque_looks]:
             ws.torque_looks += 1
             ws.torque_tried = True
