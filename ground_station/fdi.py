@@ -360,8 +360,13 @@ class RoverFdi:
             # How far R had already fallen against the other wheels: the change test's
             # baseline may have followed that much of a short that grew into it.
             ws.drift_before_change = max(ws.drift.last_ratio, 0.0)
-            ws.estimator.widen()
-            ws.nominal_run = 0
+            a = ws.assessment
+            if a is None or a.model is None or a.relative:
+                # (An estimate that already places the motor outside its nominal band has
+                # seen the change: a short that began while the change test was still
+                # learning its baseline. Forgetting it would only delay the verdict.)
+                ws.estimator.widen()
+                ws.nominal_run = 0
         ws.changed = change
         # The estimator weighs blocks by the differences' noise: the test's own level may
         # carry a short that was there while the baseline was learnt.
@@ -378,6 +383,13 @@ class RoverFdi:
         if change and model is ShortModel.A and ratio is not None:
             # The change fit's delta is relative to the baseline at the change point.
             ratio = 1.0 - (1.0 - ws.drift_before_change) * (1.0 - ratio)
+        building = ws.assessment
+        if (nominal is None and change and ready and building is not None
+                and building.model is not None and not building.relative
+                and model is not building.model):
+            # The estimate has just left the nominal band on the other model's side: wait for
+            # its verdict (nominal_hold_blocks) rather than confirm the change fit's model.
+            ready = False
         named_by = nominal or ws.last_nominal
         if (named_by is not None and named_by.relative and change and ready
                 and model is not None and model is not named_by.model):

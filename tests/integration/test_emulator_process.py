@@ -339,9 +339,12 @@ def test_mavsdk_failure_plugin_injects_over_loopback(tmp_path: Path, ports: Port
         assert [(f["wheel"], f["model"], f["ratio"]) for f in faults] == [(3, "B", 0.3)]
 
         def confirmed() -> bool:  # ... and the monitor confirms it from the bus
+            # The short may begin while the monitor still learns its baseline (the first 2 s
+            # of telemetry); its model can then come with an `updated` record, which is the
+            # confirmed alert re-reported (protocols/alerts.py).
             text = alerts.read_text() if alerts.exists() else ""
             return any(r.kind is AlertKind.SHORT_CIRCUIT and r.wheel == 3 and r.model == "B"
-                       and r.state is AlertState.CONFIRMED
+                       and r.state in (AlertState.CONFIRMED, AlertState.UPDATED)
                        for r in map(from_json, text.splitlines()))
 
         assert wait_for(confirmed, 30.0), "the monitor never confirmed the injected short"
