@@ -17,6 +17,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -47,8 +48,13 @@ class Namespaces:
         self.veths: dict[str, list[str]] = {role: [] for role in self.names}
 
     def create(self) -> None:
-        for name in self.names.values():
+        for role, name in self.names.items():
             _ip("netns", "add", name)
+            # no IPv6 on the links we make: the kernel would send router solicitations and
+            # MLD reports of its own at random moments, which make two ends read one after
+            # the other disagree by a packet
+            self.exec(role, "sh", "-c", "echo 1 > /proc/sys/net/ipv6/conf/default/disable_ipv6"
+                      " && echo 1 > /proc/sys/net/ipv6/conf/all/disable_ipv6")
         for k, (a, addr_a, b, addr_b) in enumerate(LINKS):
             if_a, if_b = f"{self.tag}{a}{k}", f"{self.tag}{b}{k}"
             _ip("link", "add", if_a, "netns", self.names[a], "type", "veth", "peer", "name",
@@ -83,6 +89,20 @@ class Namespaces:
             fields = rest.split()
             counts[name.strip()] = (int(fields[1]), int(fields[9]))
         return counts
+
+    def settled_counters(self) -> dict[str, dict[str, tuple[int, int]]]:
+        """Counters of all three namespaces, once two whole readings agree. The ends are
+        read one after another, and the kernel may still send (a FIN, an ARP probe) between
+        two reads."""
+        last = {role: self.counters(role) for role in self.names}
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            time.sleep(0.05)
+            again = {role: self.counters(role) for role in self.names}
+            if again == last:
+                return again
+            last = again
+        raise AssertionError("the veth counters kept moving")
 
     def delete(self) -> None:
         for name in self.names.values():
@@ -136,7 +156,7 @@ def test_a_short_on_rover_3_is_confirmed_across_namespaces(netns: Namespaces,
                                                            tmp_path: Path) -> None:
     alerts = tmp_path / "alerts.jsonl"
     router_eps = [f"tcp/{LINKS[0][3]}:{PORT}", f"tcp/{LINKS[1][3]}:{PORT}"]
-    before = {role: netns.counters(role) for role in netns.names}
+    before = netns.settled_counters()
     procs = [
         netns.popen("r", "router", *[a for ep in router_eps for a in ("--zenoh-listen", ep)],
                     "--quiet"),
@@ -184,23 +204,8 @@ def test_a_short_on_rover_3_is_confirmed_across_namespaces(netns: Namespaces,
     for role in netns.names:
         assert netns.links(role) == {"lo", *netns.veths[role]}
         assert "default" not in netns.exec(role, "ip", "route").stdout
-    # every packet our veth ends sent over the test window reached the other end. The ends
-    # are read one after another, and the kernel may still send (a FIN, a neighbour probe)
-    # between two reads: take the counters once two whole readings agree.
-    def reading() -> dict[str, dict[str, tuple[int, int]]]:
-        return {role: netns.counters(role) for role in netns.names}
-
-    after = reading()
-
-    def quiet() -> bool:  # nothing moved between two whole readings: a consistent one
-        nonlocal after
-        again = reading()
-        if again == after:
-            return True
-        after = again
-        return False
-
-    assert wait_for(quiet, 10.0), "the veth counters kept moving"
+    # every packet our veth ends sent over the test window reached the other end
+    after = netns.settled_counters()
 
     def delta(role: str, ifname: str) -> tuple[int, int]:
         (rx0, tx0), (rx1, tx1) = before[role][ifname], after[role][ifname]
