@@ -492,14 +492,27 @@ class RoverFdi:
             # estimate no short explains: no verdict from it yet.
             return Assessment(None, None, None, verdict.z_resistance, verdict.z_emf,
                               verdict.ambient_bound)
-        if verdict.model is not None or verdict.z_emf > -2.0:
-            return verdict  # a verdict already, or Ke not confidently in its band
+        k_ref = ws.drift.emf_reference
+        # A Ke below the band is Model B, unless this wheel's own Ke was inside the band when
+        # its reference was learnt and has fallen from there by less than the tolerance: then
+        # the comparison with that start names the model. (A healthy motor at the low end of
+        # its tolerance whose R falls, Model A, reads a little of that fall as Ke along the
+        # direction the drive does not excite, and crossed the band's edge as a small Model B.)
+        motor = cfg.detector.motor
+        edge = (verdict.model is ShortModel.B and k_ref is not None
+                and k_ref >= motor.emf_band_v_s_rad()[0]
+                and est.emf_constant_v_s_rad > k_ref * (1.0 - motor.tolerance_rel))
+        if verdict.model is not None and not edge:
+            return verdict  # a verdict already
         peak_i2 = max(o.drift.peak_i2 for o in self._wheels.values())
         allowance = ws.drift.heat_allowance(peak_i2, est.temperature_known)
         drifted = ws.drift.judge(est, peer, peer_sigma, allowance,
                                  ws.estimator.block_current_a, ws.estimator.block_speed_rad_s,
                                  sigma, cfg.detector.max_ratio, cfg.detector.model_margin)
         if drifted is None or ws.drift.emf_risen(est):
+            if edge:  # the comparison with the wheel's start is not decided yet: wait for it
+                return Assessment(None, None, None, verdict.z_resistance, verdict.z_emf,
+                                  verdict.ambient_bound)
             return verdict
         return drifted
 

@@ -282,3 +282,32 @@ def test_the_drift_judge_names_the_model_by_how_r_and_ke_fell() -> None:
     # A fall the estimate cannot place between R and Ke (wide, correlated) waits.
     vague = ParameterEstimate(0.0, 3.7, 0.343, 0.3, 0.02, -0.99, False, 100)
     assert drift.judge(vague, 4.0, 0.01, 0.02, 0.4, 15.0) is None
+
+
+def test_a_growing_short_on_a_motor_whose_ke_sits_at_its_band_edge_is_followed() -> None:
+    # Wheel 4's motor is a healthy one at the low end of the tolerance (Ke, Kt 4.5 % under
+    # nominal): its Ke estimate is not "confidently inside" the band, and the comparison
+    # with the wheel's own start must judge it all the same, and keep judging it, instead of
+    # confirming only from the absolute band and clearing between its steps.
+    spread = sim.MotorSpread(resistance=(1.02, 0.98, 1.01, 1.0), emf=(1.01, 0.99, 1.02, 0.955),
+                             torque=(1.01, 0.99, 1.02, 0.955))
+    fault = ShortCircuitFault(4, FaultModel.A, 0.3, Schedule(onset_s=2.0, ramp_s=20.0))
+    batch = sim.BatchRoverSim(missions=[mission.builtin_mission("patrol")], faults=[[fault]],
+                              environment=[rover.Environment(roughness_nm=0.005)],
+                              rng=[np.random.default_rng(66)], spread=[spread])
+    tr = batch.run(20.0, record_every=10)
+    rng = np.random.default_rng(8)
+    n = tr.t_s.size
+    tel = (np.asarray(tr.t_s),
+           np.round(tr.current_a[:, 0] + 0.005 * rng.standard_normal((n, 4)), 3),
+           np.round(tr.speed_rad_s[:, 0] + 0.05 * rng.standard_normal((n, 4)), 2),
+           np.round(tr.voltage_v[:, 0] + 0.01 * rng.standard_normal((n, 4)), 3),
+           np.round(tr.temperature_c[:, 0], 1))
+    records = _shorts(tel)
+    assert {r.wheel for r in records} == {4}
+    assert [r.state for r in records].count(AlertState.CLEARED) == 0
+    named = [r for r in records if r.state in (AlertState.CONFIRMED, AlertState.UPDATED)]
+    assert named and named[0].t <= 2.0 + 0.12 / 0.015
+    assert all(r.model == "A" for r in named)
+    for r in named:
+        assert r.ratio is not None and abs(r.ratio - 0.3 * (r.t - 2.0) / 20.0) <= 0.05
