@@ -434,8 +434,8 @@ class ResistanceDrift:
 
     def judge(self, est: ParameterEstimate, peer_ohm: float | None, peer_sigma_ohm: float,
               allowance: float, current_a: float, speed_rad_s: float,
-              decide_sigma: float = 4.0, max_ratio: float = 0.95, model_margin: float = 2.0
-              ) -> Assessment | None:
+              decide_sigma: float = 4.0, max_ratio: float = 0.95, model_margin: float = 2.0,
+              standing: ShortModel | None = None) -> Assessment | None:
         """A Model A or B verdict, or None (no peers, nothing confident, model undecided).
 
         Two tests. Against the wheel's own reference (once learnt): the voltage the wheel
@@ -446,7 +446,10 @@ class ResistanceDrift:
         is what the data determine. And, for a short that was already there when the
         reference was learnt, ``q`` against the widest manufacturing spread of two motors,
         ``(1 - tol) / (1 + tol)``. ``peer_ohm`` / ``peer_sigma_ohm``: the others' median R
-        and its 1-sigma.
+        and its 1-sigma. ``standing``: the model of this test's own verdict while it stands
+        (held hysteresis): it is kept for as long as the wheel still falls short of its
+        reference beyond the allowance at all, ``z >= 0``; an operating point that tells little
+        (low current) neither confirms nor clears it, and an undecided model keeps its own.
         """
         if peer_ohm is None or peer_ohm <= 0.0 or est.resistance_ohm <= 0.0:
             return None
@@ -484,12 +487,14 @@ class ResistanceDrift:
             ratio = d / (r_h * i)
             self.last_ratio = ratio
             z_ref = (d - slack) / math.sqrt(max(var, 1e-18))
-            if z_ref >= decide_sigma:
+            if z_ref >= (decide_sigma if standing is None else 0.0):
                 # Which model moved (R, Ke) this way: Model A lowers R alone, Model B both, Ke
                 # by (2 - delta) delta. Least squares in the estimate's own metric; where the
                 # drive has not yet told R from Ke both fit, and the verdict waits.
                 model = self._choose(dr, dk, r_h, k_ref, p_rr + (c.floor_rel * r_h) ** 2,
                                      p_kk + (c.emf_floor_rel * k_ref) ** 2, p_rk, model_margin)
+                if model is None:
+                    model = standing
                 if model is None:
                     return None
                 if model is ShortModel.B:

@@ -403,10 +403,15 @@ class RoverFdi:
             # and the present delta; it follows a growing short. Until then the change fit's
             # delta (relative to the motor just before the change) stands.
             if (change and model is named_by.model and ratio is not None
-                    and named_by.ratio is not None):
+                    and named_by.ratio is not None
+                    and ws.estimator.blocks_since_widen < 2 * self.config.settle_blocks):
                 # Both see the same short. Each errs low in its own way: the change fit is
                 # relative to a baseline that may have absorbed part of a growing short, the
-                # estimate lags an abrupt one while it re-learns. The larger is the better.
+                # estimate lags an abrupt one while it re-learns. The larger is the better,
+                # until the estimate has re-learnt (twice the settling blocks): the change fit,
+                # composed with how far R had already fallen, then counts that fall twice
+                # where the baseline had not followed all of it (a Model A ramp to 30 % over
+                # 20 s was reported at 0.41).
                 ratio = max(ratio, named_by.ratio)
             else:
                 ratio = named_by.ratio
@@ -506,9 +511,13 @@ class RoverFdi:
             return verdict  # a verdict already
         peak_i2 = max(o.drift.peak_i2 for o in self._wheels.values())
         allowance = ws.drift.heat_allowance(peak_i2, est.temperature_known)
+        prior = ws.assessment
+        standing = (prior.model if prior is not None and prior.relative
+                    and ws.nominal_run >= cfg.nominal_hold_blocks else None)
         drifted = ws.drift.judge(est, peer, peer_sigma, allowance,
                                  ws.estimator.block_current_a, ws.estimator.block_speed_rad_s,
-                                 sigma, cfg.detector.max_ratio, cfg.detector.model_margin)
+                                 sigma, cfg.detector.max_ratio, cfg.detector.model_margin,
+                                 standing)
         if drifted is None or ws.drift.emf_risen(est):
             if edge:  # the comparison with the wheel's start is not decided yet: wait for it
                 return Assessment(None, None, None, verdict.z_resistance, verdict.z_emf,

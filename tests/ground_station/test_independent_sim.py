@@ -1,0 +1,70 @@
+"""Logs from a rover simulator written apart from this project (``tools/independent_sim.py``:
+its own integration, PI loops, skid-steer body, +-5 % motors and heating, from the wire
+contract and the paper alone), replayed as a user would: the growing shorts that this
+project's own twin did not show wrong."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+from ground_station.cli_replay import replay
+from protocols.alerts import AlertKind, AlertRecord, AlertState
+
+pytestmark = pytest.mark.slow
+
+TOOL = Path(__file__).resolve().parents[2] / "tools" / "independent_sim.py"
+
+
+def _tool() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("independent_sim", TOOL)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["independent_sim"] = module  # its dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+def _replayed(name: str, tmp_path: Path) -> tuple[list[AlertRecord], float, object]:
+    sim = _tool()
+    scenario = next(s for s in sim.scenarios() if s.name == name)
+    entry = sim.generate(scenario, tmp_path, "blf", sim.Encoder())
+    result = replay(Path(entry["file"]))
+    shorts = [r for r in result.alerts if r.kind is AlertKind.SHORT_CIRCUIT]
+    return shorts, float(entry["epoch"]), scenario.faults[0]
+
+
+def test_a_slowly_growing_model_a_short_is_followed_without_clearing(tmp_path: Path) -> None:
+    # Model A growing to 20 % over 100 s on wheel 4 (+-5 % motors): stretches at low current
+    # tell the comparison with the wheel's start little, and once confirmed it must neither
+    # clear there nor freeze.
+    shorts, epoch, fault = _replayed("growing_A20_100s", tmp_path)
+    assert {r.wheel for r in shorts} == {4}
+    states = [r.state for r in shorts]
+    assert AlertState.CLEARED not in states and states.count(AlertState.SUSPECTED) == 1
+    named = [r for r in shorts if r.state in (AlertState.CONFIRMED, AlertState.UPDATED)]
+    assert named and all(r.model == "A" for r in named)
+    assert fault.delta_at(named[0].t - epoch) <= 0.12
+    for r in named:
+        assert r.ratio is not None and abs(r.ratio - fault.delta_at(r.t - epoch)) <= 0.05
+
+
+def test_a_fast_growing_model_a_short_ends_at_its_true_size(tmp_path: Path) -> None:
+    # Model A growing to 30 % over 20 s: once the estimate has re-learnt the changed motor
+    # the change fit (relative to a baseline that followed part of the ramp) no longer
+    # inflates delta (it was reported at 0.41 after the ramp had stopped at 0.30). Right
+    # when the change test fires (about 29 s) one record still reads about 0.07 high: from
+    # 2 s after it on the estimate alone sizes it.
+    shorts, epoch, fault = _replayed("growing_A30_20s", tmp_path)
+    assert {r.wheel for r in shorts} == {2}
+    named = [r for r in shorts if r.state in (AlertState.CONFIRMED, AlertState.UPDATED)]
+    assert named and named[-1].model == "A"
+    late = [r for r in named if r.t - epoch >= 30.5]
+    assert late
+    for r in late:
+        assert r.model == "A"
+        assert r.ratio is not None and abs(r.ratio - fault.delta_at(r.t - epoch)) <= 0.05
