@@ -346,6 +346,14 @@ class DriftConfig:
     #: been (s): a first-order lag from zero, faster than a small motor's winding (tens of
     #: seconds), so its peak overstates the rise rather than misses it.
     heat_tau_s: float = 10.0
+    #: How much the resistive share ``r I / (r I + 2 Ke w)`` of a Model B signature must have
+    #: varied over the blocks since the wheel began to fall short of its start before the
+    #: comparison names a model: at one operating point only ``R I + Ke w`` is observed, and
+    #: the estimate's split of a fall between R and Ke is then its random walk's, not the
+    #: data's (a Model A ramp at 1-2 %/s on a steady drive was named B with delta 0.02).
+    excitation_min: float = 0.03
+    #: The fall has begun once the test's z exceeds this (and ended when it drops below 0).
+    fall_sigma: float = 2.0
 
 
 class ResistanceDrift:
@@ -381,6 +389,9 @@ class ResistanceDrift:
         self._i2 = 0.0
         self.peak_i2 = 0.0
         self._t: float | None = None
+        #: The range of the resistive share over the blocks since the fall began, or None.
+        self._share_lo: float | None = None
+        self._share_hi = 0.0
 
     def load(self, t_s: float, current_a: float) -> None:
         """The wheel's block-mean current at ``t_s``: its smoothed square and that's peak."""
@@ -487,13 +498,25 @@ class ResistanceDrift:
             ratio = d / (r_h * i)
             self.last_ratio = ratio
             z_ref = (d - slack) / math.sqrt(max(var, 1e-18))
+            share = r_h * i / (r_h * i + 2.0 * k_ref * abs(w))
+            if z_ref < 0.0:
+                self._share_lo = None
+            elif self._share_lo is not None:
+                self._share_lo = min(self._share_lo, share)
+                self._share_hi = max(self._share_hi, share)
+            elif z_ref >= c.fall_sigma:
+                self._share_lo = self._share_hi = share
+            excited = (self._share_lo is not None
+                       and self._share_hi - self._share_lo >= c.excitation_min)
             if z_ref >= (decide_sigma if standing is None else 0.0):
                 # Which model moved (R, Ke) this way: Model A lowers R alone, Model B both, Ke
                 # by (2 - delta) delta. Least squares in the estimate's own metric; where the
                 # drive has not yet told R from Ke both fit, and the verdict waits.
+                # A standing verdict's model changes only on twice the evidence that named it.
                 model = self._choose(dr, dk, r_h, k_ref, p_rr + (c.floor_rel * r_h) ** 2,
-                                     p_kk + (c.emf_floor_rel * k_ref) ** 2, p_rk, model_margin)
-                if model is None:
+                                     p_kk + (c.emf_floor_rel * k_ref) ** 2, p_rk,
+                                     model_margin if standing is None else 2.0 * model_margin)
+                if model is None or not excited:
                     model = standing
                 if model is None:
                     return None

@@ -102,6 +102,9 @@ class FdiConfig:
     #: Blocks the estimator must have learnt since it last forgot (a change, a re-learn)
     #: before its estimate is judged at all.
     settle_blocks: int = 10
+    #: How far R must have fallen against the wheel's start before the change test fired for
+    #: the short to be sized by the re-learnt estimate alone (see :meth:`RoverFdi.on_sample`).
+    ramp_fall_ratio: float = 0.05
     #: An intermittent short stays open this long after its last shorted sample.
     intermittent_hold_s: float = 5.0
     short_lifecycle: LifecycleConfig = field(default_factory=LifecycleConfig)
@@ -404,14 +407,16 @@ class RoverFdi:
             # delta (relative to the motor just before the change) stands.
             if (change and model is named_by.model and ratio is not None
                     and named_by.ratio is not None
-                    and ws.estimator.blocks_since_widen < 2 * self.config.settle_blocks):
+                    and (ws.drift_before_change < self.config.ramp_fall_ratio
+                         or ws.estimator.blocks_since_widen < 2 * self.config.settle_blocks)):
                 # Both see the same short. Each errs low in its own way: the change fit is
                 # relative to a baseline that may have absorbed part of a growing short, the
-                # estimate lags an abrupt one while it re-learns. The larger is the better,
-                # until the estimate has re-learnt (twice the settling blocks): the change fit,
-                # composed with how far R had already fallen, then counts that fall twice
-                # where the baseline had not followed all of it (a Model A ramp to 30 % over
-                # 20 s was reported at 0.41).
+                # estimate lags an abrupt one while it re-learns. The larger is the better;
+                # but where R had already fallen by ramp_fall_ratio or more before the change
+                # (a ramp), once the estimate has re-learnt (twice the settling blocks) it alone
+                # sizes the short: the change fit, composed with that earlier fall, counts it
+                # twice where the baseline had not followed all of it (a Model A ramp to 30 %
+                # over 20 s was reported at 0.41).
                 ratio = max(ratio, named_by.ratio)
             else:
                 ratio = named_by.ratio

@@ -9,6 +9,7 @@ import pytest
 
 from emulator.faults import FaultModel, Schedule, ShortCircuitFault
 from ground_station.estimator import (
+    Assessment,
     MotorEstimator,
     ParameterEstimate,
     ResistanceDrift,
@@ -231,11 +232,17 @@ def test_a_model_a_short_outside_any_healthy_pair_is_found_without_a_temperature
     assert confirmed[0].ratio is not None and abs(confirmed[0].ratio - 0.2) <= 0.05
 
 
+#: Two operating points (A, rad/s): the drive moves between them in the tests that need the
+#: model named (at one point only R I + Ke w is observed).
+POINTS = ((0.4, 15.0), (0.8, 12.0))
+
+
 def _judge_series(drift: ResistanceDrift, r_ohm: list[float], peer_ohm: float = 4.0,
-                  allowance: float = 0.02) -> list[object]:
-    # 0.4 A at 15 rad/s, Ke at its nominal value throughout (a Model A short leaves it alone)
-    return [drift.judge(_est(r, 0.35, sr=0.01), peer_ohm, 0.01, allowance, 0.4, 15.0)
-            for r in r_ohm]
+                  allowance: float = 0.02, points: tuple[tuple[float, float], ...] = POINTS[:1]
+                  ) -> list[object]:
+    # Ke at its nominal value throughout (a Model A short leaves it alone)
+    return [drift.judge(_est(r, 0.35, sr=0.01), peer_ohm, 0.01, allowance,
+                        *points[k % len(points)]) for k, r in enumerate(r_ohm)]
 
 
 def test_the_drift_judge_against_the_wheels_own_start_and_against_its_peers() -> None:
@@ -244,9 +251,13 @@ def test_the_drift_judge_against_the_wheels_own_start_and_against_its_peers() ->
     drift = ResistanceDrift()
     verdicts = _judge_series(drift, [3.88] * 30)
     assert drift.reference == pytest.approx(0.97) and not any(verdicts)
-    late = _judge_series(drift, [3.88 * 0.85] * 3)[-1]
-    assert late is not None and late.model is ShortModel.A  # type: ignore[attr-defined]
-    assert late.ratio == pytest.approx(0.15, abs=1e-9)  # type: ignore[attr-defined]
+    # At the one operating point only R I + Ke w is observed: the fall is there, its model
+    # waits until the current or the speed has moved since it began.
+    fallen = _est(3.88 * 0.85, 0.35, sr=0.01)
+    assert _judge_series(drift, [3.88 * 0.85] * 3) == [None] * 3
+    late = drift.judge(fallen, 4.0, 0.01, 0.02, 0.8, 12.0)
+    assert late is not None and late.model is ShortModel.A
+    assert late.ratio == pytest.approx(0.15, abs=1e-9)
     # 20 % below its peers from the first block: outside any healthy pair (+-5 % each).
     first = ResistanceDrift()
     got = _judge_series(first, [3.2])[-1]
@@ -262,26 +273,39 @@ def test_heat_widens_what_the_drift_judge_accepts() -> None:
     # R 15 % lower than at the start is then no evidence of a short.
     hot = drift.heat_allowance(TABLE_I.rated_current_a ** 2, temperature_known=False)
     assert hot > 0.2
-    assert _judge_series(drift, [3.4] * 3, allowance=hot)[-1] is None
+    assert _judge_series(drift, [3.4] * 3, allowance=hot, points=POINTS)[-1] is None
     # Light driving (0.4 A) allows little; a known temperature allows only the floor.
     light = drift.heat_allowance(0.4 ** 2, temperature_known=False)
     assert light < 0.04
-    assert _judge_series(drift, [3.4] * 3, allowance=light)[-1] is not None
+    assert _judge_series(drift, [3.4] * 3, allowance=light, points=POINTS)[-1] is not None
     assert drift.heat_allowance(1.0, temperature_known=True) == drift.config.floor_rel
 
 
-def test_the_drift_judge_names_the_model_by_how_r_and_ke_fell() -> None:
+def _fallen(est: ParameterEstimate) -> Assessment | None:
+    # a wheel learnt healthy, whose estimate then moves to ``est`` while the drive moves from
+    # one operating point to the other
     drift = ResistanceDrift()
     _judge_series(drift, [4.0] * 30)
+    drift.judge(est, 4.0, 0.01, 0.02, *POINTS[0])
+    return drift.judge(est, 4.0, 0.01, 0.02, *POINTS[1])
+
+
+def test_the_drift_judge_names_the_model_by_how_r_and_ke_fell() -> None:
     # R 5 % and Ke 9.75 % lower: Model B's signature, (1 - delta) and (1 - delta)^2.
-    b = drift.judge(_est(3.8, 0.35 * 0.95 ** 2, sr=0.01), 4.0, 0.01, 0.02, 0.4, 15.0)
-    assert b is not None and b.model is ShortModel.B and b.ratio == pytest.approx(0.05, abs=0.005)
+    b = _fallen(_est(3.8, 0.35 * 0.95 ** 2, sr=0.01))
+    assert b is not None and b.model is ShortModel.B
+    assert b.ratio == pytest.approx(0.05, abs=0.005)
     # R 15 % lower, Ke where it was: Model A.
-    a = drift.judge(_est(3.4, 0.35, sr=0.01), 4.0, 0.01, 0.02, 0.4, 15.0)
-    assert a is not None and a.model is ShortModel.A and a.ratio == pytest.approx(0.15)
+    a = _fallen(_est(3.4, 0.35, sr=0.01))
+    assert a is not None and a.model is ShortModel.A
+    assert a.ratio == pytest.approx(0.15)
     # A fall the estimate cannot place between R and Ke (wide, correlated) waits.
-    vague = ParameterEstimate(0.0, 3.7, 0.343, 0.3, 0.02, -0.99, False, 100)
-    assert drift.judge(vague, 4.0, 0.01, 0.02, 0.4, 15.0) is None
+    assert _fallen(ParameterEstimate(0.0, 3.7, 0.343, 0.3, 0.02, -0.99, False, 100)) is None
+    # So does a clear fall at one operating point: the estimate's split between R and Ke
+    # there is its random walk's.
+    drift = ResistanceDrift()
+    _judge_series(drift, [4.0] * 30)
+    assert drift.judge(_est(3.4, 0.35, sr=0.01), 4.0, 0.01, 0.02, *POINTS[0]) is None
 
 
 def test_a_growing_short_on_a_motor_whose_ke_sits_at_its_band_edge_is_followed() -> None:
