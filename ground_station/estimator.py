@@ -113,6 +113,10 @@ class Assessment:
     #: The verdict compares the wheel with its own start against the rover's other wheels
     #: (:class:`ResistanceDrift`), not with the nominal band.
     relative: bool = False
+    #: False when the model is only the likelier one: the data since the fall began do not
+    #: yet tell A from B (one operating point). The alert is then raised but not confirmed
+    #: on this verdict alone (the lifecycle's ``confirm_max_s`` still applies).
+    decided: bool = True
 
 
 class MotorEstimator:
@@ -423,12 +427,12 @@ class ResistanceDrift:
 
     @staticmethod
     def _choose(dr: float, dk: float, r_h: float, k_h: float, p_rr: float, p_kk: float,
-                p_rk: float, margin: float) -> ShortModel | None:
+                p_rk: float, margin: float) -> tuple[ShortModel | None, float]:
         """A or B from the fall ``(dr, dk)`` of (R, Ke) with covariance ``p``: each model's
         least-squares misfit along its own direction, ``(r_h, 0)`` or ``(r_h, 2 k_h)``."""
         det = p_rr * p_kk - p_rk * p_rk
         if det <= 0.0:
-            return None
+            return None, math.nan
         a, b, cc = p_kk / det, -p_rk / det, p_rr / det  # inverse covariance
 
         def misfit(u0: float, u1: float) -> float:
@@ -438,10 +442,10 @@ class ResistanceDrift:
 
         log_odds = 0.5 * (misfit(r_h, 2.0 * k_h) - misfit(r_h, 0.0))
         if log_odds >= margin:
-            return ShortModel.A
+            return ShortModel.A, log_odds
         if log_odds <= -margin:
-            return ShortModel.B
-        return None
+            return ShortModel.B, log_odds
+        return None, log_odds
 
     def judge(self, est: ParameterEstimate, peer_ohm: float | None, peer_sigma_ohm: float,
               allowance: float, current_a: float, speed_rad_s: float,
@@ -513,13 +517,19 @@ class ResistanceDrift:
                 # by (2 - delta) delta. Least squares in the estimate's own metric; where the
                 # drive has not yet told R from Ke both fit, and the verdict waits.
                 # A standing verdict's model changes only on twice the evidence that named it.
-                model = self._choose(dr, dk, r_h, k_ref, p_rr + (c.floor_rel * r_h) ** 2,
-                                     p_kk + (c.emf_floor_rel * k_ref) ** 2, p_rk,
-                                     model_margin if standing is None else 2.0 * model_margin)
+                model, log_odds = self._choose(
+                    dr, dk, r_h, k_ref, p_rr + (c.floor_rel * r_h) ** 2,
+                    p_kk + (c.emf_floor_rel * k_ref) ** 2, p_rk,
+                    model_margin if standing is None else 2.0 * model_margin)
+                decided = True
                 if model is None or not excited:
                     model = standing
                 if model is None:
-                    return None
+                    if excited or not math.isfinite(log_odds):
+                        return None  # the drive has told R from Ke, and neither model fits
+                    # A fall, but no model yet: the likelier one, marked undecided.
+                    model = ShortModel.A if log_odds >= 0.0 else ShortModel.B
+                    decided = False
                 if model is ShortModel.B:
                     ratio = d / (r_h * i + 2.0 * k_ref * abs(w))
                     ratio = d / (r_h * i + (2.0 - ratio) * k_ref * abs(w))
@@ -528,7 +538,7 @@ class ResistanceDrift:
                     scale = r_h * i
                 s_d = math.hypot(math.sqrt(max(var, 0.0)), slack) / scale
                 return Assessment(model, min(max(ratio, 0.0), max_ratio), s_d, z_ref, 0.0,
-                                  not est.temperature_known, relative=True)
+                                  not est.temperature_known, relative=True, decided=decided)
         spread = (1.0 - tol) / (1.0 + tol) * (1.0 - allowance)
         z_spread = (spread - q) / s_q if s_q > 0.0 else 0.0
         if z_spread >= decide_sigma:

@@ -420,7 +420,7 @@ class RoverFdi:
                 ratio = max(ratio, named_by.ratio)
             else:
                 ratio = named_by.ratio
-            model, ready = named_by.model, True
+            model, ready = named_by.model, named_by.decided
         model, ratio, ready, pattern, duty = self._pattern(
             ws, verdict, t_s, current_a, speed_rad_s, change, model, ratio, ready)
         ws.model, ws.ratio = model, ratio
@@ -517,7 +517,7 @@ class RoverFdi:
         peak_i2 = max(o.drift.peak_i2 for o in self._wheels.values())
         allowance = ws.drift.heat_allowance(peak_i2, est.temperature_known)
         prior = ws.assessment
-        standing = (prior.model if prior is not None and prior.relative
+        standing = (prior.model if prior is not None and prior.relative and prior.decided
                     and ws.nominal_run >= cfg.nominal_hold_blocks else None)
         drifted = ws.drift.judge(est, peer, peer_sigma, allowance,
                                  ws.estimator.block_current_a, ws.estimator.block_speed_rad_s,
@@ -817,7 +817,13 @@ def _short_detail(v: WheelVerdict, log_odds: float, torque_llr: float | None,
     if pattern == "intermittent" and duty is not None:
         text += f"; intermittent, shorted {duty:.0%} of the time (delta while shorted)"
     if nominal is not None and nominal.ratio_sigma is not None:
-        text += f"; outside the nominal band, delta +-{nominal.ratio_sigma:.3f}"
-        if nominal.ambient_bound and nominal.model is ShortModel.A:
-            text += " (no winding temperature: R judged against the coldest ambient)"
+        if nominal.relative:
+            text += (f"; below the wheel's own start against its peers, "
+                     f"delta +-{nominal.ratio_sigma:.3f}")
+            if not nominal.decided:
+                text += " (model undecided: the drive has not moved since the fall began)"
+        else:
+            text += f"; outside the nominal band, delta +-{nominal.ratio_sigma:.3f}"
+            if nominal.ambient_bound and nominal.model is ShortModel.A:
+                text += " (no winding temperature: R judged against the coldest ambient)"
     return text

@@ -251,12 +251,14 @@ def test_the_drift_judge_against_the_wheels_own_start_and_against_its_peers() ->
     drift = ResistanceDrift()
     verdicts = _judge_series(drift, [3.88] * 30)
     assert drift.reference == pytest.approx(0.97) and not any(verdicts)
-    # At the one operating point only R I + Ke w is observed: the fall is there, its model
-    # waits until the current or the speed has moved since it began.
+    # At the one operating point only R I + Ke w is observed: the fall is reported, its model
+    # only as the likelier one (undecided) until the current or the speed has moved since it
+    # began.
     fallen = _est(3.88 * 0.85, 0.35, sr=0.01)
-    assert _judge_series(drift, [3.88 * 0.85] * 3) == [None] * 3
+    early = _judge_series(drift, [3.88 * 0.85] * 3)
+    assert all(v is not None and not v.decided for v in early)  # type: ignore[attr-defined]
     late = drift.judge(fallen, 4.0, 0.01, 0.02, 0.8, 12.0)
-    assert late is not None and late.model is ShortModel.A
+    assert late is not None and late.model is ShortModel.A and late.decided
     assert late.ratio == pytest.approx(0.15, abs=1e-9)
     # 20 % below its peers from the first block: outside any healthy pair (+-5 % each).
     first = ResistanceDrift()
@@ -299,13 +301,15 @@ def test_the_drift_judge_names_the_model_by_how_r_and_ke_fell() -> None:
     a = _fallen(_est(3.4, 0.35, sr=0.01))
     assert a is not None and a.model is ShortModel.A
     assert a.ratio == pytest.approx(0.15)
-    # A fall the estimate cannot place between R and Ke (wide, correlated) waits.
-    assert _fallen(ParameterEstimate(0.0, 3.7, 0.343, 0.3, 0.02, -0.99, False, 100)) is None
-    # So does a clear fall at one operating point: the estimate's split between R and Ke
-    # there is its random walk's.
+    # A fall the estimate cannot place between R and Ke (wide, correlated) names no model.
+    vague = _fallen(ParameterEstimate(0.0, 3.7, 0.343, 0.3, 0.02, -0.99, False, 100))
+    assert vague is None or not vague.decided
+    # A clear fall at one operating point is only the likelier model: the estimate's split
+    # between R and Ke there is its random walk's.
     drift = ResistanceDrift()
     _judge_series(drift, [4.0] * 30)
-    assert drift.judge(_est(3.4, 0.35, sr=0.01), 4.0, 0.01, 0.02, *POINTS[0]) is None
+    one = drift.judge(_est(3.4, 0.35, sr=0.01), 4.0, 0.01, 0.02, *POINTS[0])
+    assert one is not None and not one.decided
 
 
 def test_a_growing_short_on_a_motor_whose_ke_sits_at_its_band_edge_is_followed() -> None:
