@@ -451,7 +451,9 @@ class ResistanceDrift:
               allowance: float, current_a: float, speed_rad_s: float,
               decide_sigma: float = 4.0, max_ratio: float = 0.95, model_margin: float = 2.0,
               standing: ShortModel | None = None) -> Assessment | None:
-        """A Model A or B verdict, or None (no peers, nothing confident, model undecided).
+        """A Model A or B verdict, or None (no peers, nothing confident, or a fall that
+        neither model fits once the drive has moved). Before the drive has moved since the
+        fall began, the verdict carries the likelier model with ``decided=False``.
 
         Two tests. Against the wheel's own reference (once learnt): the voltage the wheel
         falls short of its healthy self at the present operating point ``(current_a,
