@@ -496,12 +496,13 @@ class RoverFdi:
         if ws.nominal_run >= cfg.nominal_hold_blocks:
             sigma *= 0.5
         verdict = assess(est, cfg.detector.motor, sigma, cfg.detector.max_ratio, peer)
+        no_verdict = Assessment(None, None, None, verdict.z_resistance, verdict.z_emf,
+                               verdict.ambient_bound)
         if ws.estimator.blocks_since_widen < cfg.settle_blocks or (
                 verdict.model is ShortModel.A and ws.drift.emf_risen(est)):
             # Re-learning after a change (a handful of blocks fit many motors), or an
             # estimate no short explains: no verdict from it yet.
-            return Assessment(None, None, None, verdict.z_resistance, verdict.z_emf,
-                              verdict.ambient_bound)
+            return no_verdict
         k_ref = ws.drift.emf_reference
         # A Ke below the band is Model B, unless this wheel's own Ke was inside the band when
         # its reference was learnt and has fallen from there by less than the tolerance: then
@@ -525,8 +526,7 @@ class RoverFdi:
                                  standing)
         if drifted is None or ws.drift.emf_risen(est):
             if edge:  # the comparison with the wheel's start is not decided yet: wait for it
-                return Assessment(None, None, None, verdict.z_resistance, verdict.z_emf,
-                                  verdict.ambient_bound)
+                return no_verdict
             return verdict
         return drifted
 

@@ -17,7 +17,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -94,15 +93,19 @@ class Namespaces:
         """Counters of all three namespaces, once two whole readings agree. The ends are
         read one after another, and the kernel may still send (a FIN, an ARP probe) between
         two reads."""
-        last = {role: self.counters(role) for role in self.names}
-        deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline:
-            time.sleep(0.05)
-            again = {role: self.counters(role) for role in self.names}
-            if again == last:
-                return again
-            last = again
-        raise AssertionError("the veth counters kept moving")
+        def reading() -> dict[str, dict[str, tuple[int, int]]]:
+            return {role: self.counters(role) for role in self.names}
+
+        last = [reading()]
+
+        def quiet() -> bool:
+            again = reading()
+            agreed = again == last[0]
+            last[0] = again
+            return agreed
+
+        assert wait_for(quiet, 10.0), "the veth counters kept moving"
+        return last[0]
 
     def delete(self) -> None:
         for name in self.names.values():
