@@ -46,6 +46,7 @@ from ground_station.detector import (
     WheelStatus,
     WheelVerdict,
 )
+from ground_station.detector_bank import DetectorBank
 from ground_station.errors import ConfigError, WheelError
 from ground_station.estimator import (
     Assessment,
@@ -253,9 +254,10 @@ class _Rate:
 
 
 class _Wheel:
-    def __init__(self, rover: str, wheel: int, config: FdiConfig, seq: AlertSequence) -> None:
+    def __init__(self, rover: str, wheel: int, config: FdiConfig, seq: AlertSequence,
+                 bank: DetectorBank) -> None:
         self.wheel = wheel
-        self.detector = WheelDetector(config.detector)
+        self.detector = WheelDetector(bank=bank)
         self.short = AlertLifecycle(rover, wheel, AlertKind.SHORT_CIRCUIT,
                                     config.short_lifecycle, seq)
         self.lost = AlertLifecycle(rover, wheel, AlertKind.TELEMETRY_LOST,
@@ -308,7 +310,10 @@ class RoverFdi:
         self.rover_id = rover_id
         self.config = config or FdiConfig()
         self.sequence = sequence or AlertSequence()
-        self._wheels = {w: _Wheel(rover_id, w, self.config, self.sequence) for w in WHEELS}
+        #: The four wheels' detectors: channels 0-3 of one bank (one set of arrays).
+        self.bank = DetectorBank(self.config.detector, 0)
+        self._wheels = {w: _Wheel(rover_id, w, self.config, self.sequence, self.bank)
+                        for w in WHEELS}
         self._rover_rate = _Rate(self.config.corrupt_window_s)
         self._rover_corrupt = AlertLifecycle(
             rover_id, None, AlertKind.TELEMETRY_CORRUPT, self.config.corrupt_lifecycle,

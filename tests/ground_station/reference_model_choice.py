@@ -1,10 +1,12 @@
 """Model A or B, and the shorted fraction, from the samples since a change point.
 
-Step 5 of :mod:`ground_station.detector`: once a sequential test rises, :meth:`ChangeFit.place`
-puts the change point in the recent history by a GLR scan, :meth:`ChangeFit.accumulate` keeps
-the moment sums of ``(e, I, w)`` from there on, and :meth:`ChangeFit.classify` fits delta under
-each model (constant and growing) and weighs them (a Laplace approximation with flat priors).
-The equations are in the detector's module docstring. Pure: no I/O.
+The pure-Python step 5 of the detector, the test oracle of its compiled port in
+:mod:`ground_station.detector_bank` (not used by the product). Once a sequential test rises,
+:meth:`ChangeFit.place` puts the change point in the recent history by a GLR scan,
+:meth:`ChangeFit.accumulate` keeps the moment sums of ``(e, I, w)`` from there on, and
+:meth:`ChangeFit.classify` fits delta under each model (constant and growing) and weighs them
+(a Laplace approximation with flat priors). The equations are in the detector's module
+docstring. Pure: no I/O.
 """
 
 from __future__ import annotations
