@@ -1,7 +1,10 @@
 """Detector cost and detection quality, measured on this machine in one run.
 
-Timing (always): microseconds per update of the default :class:`WheelDetector`, of
-:meth:`RoverFdi.on_sample` (detector + lifecycle), of filterpy's ``KalmanFilter.predict()`` +
+Timing (always): microseconds per update of the default :class:`WheelDetector` (one sample
+through the compiled kernel of :class:`DetectorBank`), of the pure-Python detector it was
+transliterated from (the tests' oracle), of :meth:`DetectorBank.run` over a batch of 1,000
+channels (a fleet's wheels, one compiled call), of :meth:`RoverFdi.on_sample` (detector +
+lifecycle), of filterpy's ``KalmanFilter.predict()`` +
 ``update()`` (the paper's filter, :class:`PaperSpeedFilter`) and of the vectorised paper
 filter per sample, all on the same synthetic telemetry.
 
@@ -30,11 +33,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "ground_station"))
 
 import synth  # noqa: E402
+from reference_detector import ReferenceDetector  # noqa: E402
 
 from emulator.faults import FaultModel  # noqa: E402
 from emulator.thermal import ThermalParams  # noqa: E402
 from ground_station.baseline import PaperSpeedFilter, batch_residuals  # noqa: E402
 from ground_station.detector import ShortModel, WheelDetector, WheelStatus  # noqa: E402
+from ground_station.detector_bank import OP_SAMPLE, DetectorBank  # noqa: E402
 from ground_station.fdi import RoverFdi  # noqa: E402
 from ground_station.lifecycle import AlertLifecycle  # noqa: E402
 from protocols.alerts import AlertKind, AlertState  # noqa: E402
@@ -62,6 +67,21 @@ def timing(seconds: float) -> None:
         return lambda t, i, w, v: fdi.on_sample(t, 1, i, w, v)
 
     det_us = _per_call_us(lambda: WheelDetector().update, frames)
+    ref_us = _per_call_us(lambda: ReferenceDetector().update, frames)
+    # The same stream on 1,000 channels at once, interleaved as a fleet's frames arrive.
+    channels = 1000
+    arr = np.array(frames, dtype=np.float64)  # (n, 4): t_s, I, w, V
+    n_s = arr.shape[0]
+    chan = np.tile(np.arange(channels, dtype=np.int64), n_s)
+    rows = np.repeat(np.arange(n_s), channels)
+    op = np.full(chan.size, OP_SAMPLE, dtype=np.int8)
+    best_run = float("inf")
+    for _ in range(3):
+        bank = DetectorBank(n_channels=channels)
+        t0 = time.perf_counter()
+        bank.run(op, chan, arr[rows, 0], arr[rows, 1], arr[rows, 2], arr[rows, 3])
+        best_run = min(best_run, (time.perf_counter() - t0) / chan.size)
+    run_us = best_run * 1e6
     fdi_us = _per_call_us(fdi_call, frames)
     paper_us = _per_call_us(lambda: PaperSpeedFilter().update, frames)
     streams = 1000
@@ -74,6 +94,10 @@ def timing(seconds: float) -> None:
     print(f"timing over {n} samples (best of 3), per update:")
     print(f"  WheelDetector.update                       {det_us:7.2f} us "
           f"({1e6 / det_us:,.0f} samples/s)")
+    print(f"  pure-Python reference detector             {ref_us:7.2f} us "
+          f"({1e6 / ref_us:,.0f} samples/s)")
+    print(f"  DetectorBank.run, {channels} channels x {n_s} samples "
+          f"{run_us:7.3f} us ({1e6 / run_us:,.0f} samples/s)")
     print(f"  RoverFdi.on_sample (detector + lifecycle)  {fdi_us:7.2f} us "
           f"({1e6 / fdi_us:,.0f} frames/s)")
     print(f"  filterpy KalmanFilter predict()+update()   {paper_us:7.2f} us (paper's filter)")
