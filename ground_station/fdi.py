@@ -39,6 +39,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from ground_station.detector import (
     DetectorConfig,
@@ -46,7 +47,6 @@ from ground_station.detector import (
     WheelStatus,
     WheelVerdict,
 )
-from ground_station.detector_bank import DetectorBank
 from ground_station.errors import ConfigError, WheelError
 from ground_station.estimator import (
     Assessment,
@@ -59,6 +59,9 @@ from ground_station.estimator import (
 from ground_station.intermittent import IntermittencyTracker
 from ground_station.lifecycle import AlertLifecycle, AlertSequence, LifecycleConfig, Phase
 from protocols.alerts import AlertKind, AlertRecord, AlertState
+
+if TYPE_CHECKING:
+    from ground_station.detector_bank import DetectorBank
 from protocols.domain import ShortModel
 
 WHEELS = (1, 2, 3, 4)
@@ -310,6 +313,10 @@ class RoverFdi:
         self.rover_id = rover_id
         self.config = config or FdiConfig()
         self.sequence = sequence or AlertSequence()
+        # Imported here, not at the top: numba (the kernel's compiler) costs ~0.3 s to import
+        # and loads threads and sockets of its own; `--help` and the pure imports stay light.
+        from ground_station.detector_bank import DetectorBank
+
         #: The four wheels' detectors: channels 0-3 of one bank (one set of arrays).
         self.bank = DetectorBank(self.config.detector, 0)
         self._wheels = {w: _Wheel(rover_id, w, self.config, self.sequence, self.bank)

@@ -50,6 +50,15 @@ class Event(Enum):
     UPDATE = "update"  # a confirmed alert whose model or ratio moved (see update_ratio_step)
 
 
+# The members as module names for the hot path: ``Phase.IDLE`` is a lookup through the enum's
+# metaclass each time (about as long as the whole of an idle update).
+_IDLE = Phase.IDLE
+_SUSPECTED = Phase.SUSPECTED
+_CONFIRMED = Phase.CONFIRMED
+_STATE_SUSPECTED = AlertState.SUSPECTED
+_STATE_CONFIRMED = AlertState.CONFIRMED
+_NEVER = -math.inf
+
 #: The lifecycle: (phase, event) -> (next phase, AlertState emitted).
 TRANSITIONS: dict[tuple[Phase, Event], tuple[Phase, AlertState]] = {
     (Phase.IDLE, Event.RAISE): (Phase.SUSPECTED, AlertState.SUSPECTED),
@@ -131,10 +140,13 @@ class AlertLifecycle:
     @property
     def state(self) -> AlertState | None:
         """The open alert's state, or None when idle."""
-        if self.phase is Phase.SUSPECTED:
-            return AlertState.SUSPECTED
-        if self.phase is Phase.CONFIRMED:
-            return AlertState.CONFIRMED
+        phase = self.phase
+        if phase is _IDLE:
+            return None
+        if phase is _SUSPECTED:
+            return _STATE_SUSPECTED
+        if phase is _CONFIRMED:
+            return _STATE_CONFIRMED
         return None
 
     @property
@@ -156,12 +168,12 @@ class AlertLifecycle:
                ratio: float | None = None, pattern: str | None = None) -> Event | None:
         c = self.config
         held = t_s - self._since + _EPS_S
-        if self.phase is Phase.IDLE:
+        if self.phase is _IDLE:
             rearmed = t_s - self._last_cleared + _EPS_S >= c.rearm_s
             if active and self._tokens + 1e-9 >= 1.0 and rearmed:
                 return Event.RAISE
             return None
-        if self.phase is Phase.SUSPECTED:
+        if self.phase is _SUSPECTED:
             if active and held >= c.confirm_hold_s and (ready or held >= c.confirm_max_s):
                 return Event.CONFIRM
             if not active and held >= c.drop_hold_s:
@@ -191,19 +203,20 @@ class AlertLifecycle:
         made. A ``t_s`` earlier than the last one (a late frame) counts
         as the last one: the lifecycle's clock never runs backwards.
         """
-        if t_s < self._t_last:
-            t_s = self._t_last
+        t_last = self._t_last
+        if t_s < t_last:
+            t_s = t_last
         c = self.config
-        if not active and self._active is False and self.phase is Phase.IDLE:
-            # Idle and quiet (most calls): nothing can happen but the clock and the tokens.
-            if self._t_last > -math.inf:
-                self._tokens = min(float(c.burst),
-                                   self._tokens + (t_s - self._t_last) / c.refill_s)
-            self._t_last = t_s
-            return None
-        if self._t_last > -math.inf:
-            self._tokens = min(float(c.burst), self._tokens + (t_s - self._t_last) / c.refill_s)
+        if t_last > _NEVER and self._tokens != c.burst:
+            # The bucket refills: min(burst, tokens + dt / refill_s), without the calls. A full
+            # bucket (most calls) is skipped: it stays full, the clock never runs backwards.
+            burst = float(c.burst)
+            tokens = self._tokens + (t_s - t_last) / c.refill_s
+            self._tokens = tokens if tokens < burst else burst
         self._t_last = t_s
+        if not active and self._active is False and self.phase is _IDLE:
+            # Idle and quiet (most calls): nothing can happen but the clock and the tokens.
+            return None
         if active is not self._active:
             self._active = active
             self._since = t_s

@@ -23,6 +23,7 @@ sample, the wheel's fresh detector verdict, the alerts). They must not raise.
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -36,6 +37,10 @@ from protocols.telemetry import EmulatorStatus, MotorSample, RoverPose, Sample, 
 
 #: ticks of the loss watch are only needed this often (telemetry seconds)
 TICK_PERIOD_S = 0.01
+# Identity tests on the hot path (``Verdict.X`` is a lookup through the enum's metaclass).
+_BAD_CRC = Verdict.BAD_CRC
+_WRONG_LENGTH = Verdict.WRONG_LENGTH
+_BAD_FORMAT = Verdict.BAD_FORMAT
 
 
 def canonical_time_s(t_s: float) -> float:
@@ -91,30 +96,52 @@ class MonitorPipeline:
         #: Telemetry time of the first frame (human output counts from it).
         self.first_frame_t_s: float | None = None
         self._next_tick_s = -float("inf")
+        # on_frame's last float timestamp as received, and canonical_time_s of it
+        self._memo_raw_t_s = math.nan
+        self._memo_t_s = math.nan
 
     def on_frame(self, t_s: float, arbitration_id: int, data: bytes | bytearray | memoryview,
                  *, is_extended_id: bool = False, is_remote_frame: bool = False,
                  is_error_frame: bool = False, is_fd: bool = False) -> list[AlertRecord]:
         """Check and use one received frame at telemetry time ``t_s``; return alert records."""
-        t = canonical_time_s(t_s)
-        self.counts.frames += 1
+        if type(t_s) is float and t_s == self._memo_raw_t_s and t_s != 0.0:
+            # The frames of one cycle often share a timestamp: its rounding is reused. (Two
+            # equal floats are the same number, so round the same, but for 0.0 == -0.0; other
+            # types format their own way, so are never reused.)
+            t = self._memo_t_s
+        else:
+            t = canonical_time_s(t_s)
+            if type(t_s) is float:
+                self._memo_raw_t_s, self._memo_t_s = t_s, t
+        counts = self.counts
+        counts.frames += 1
+        if type(data) is bytearray:
+            # python-can's Message.data: one copy, for the checker and the stream judge both
+            # (each would make its own; the same verdicts, as both take any bytes-like data).
+            data = bytes(data)
         result = self.checker.check(arbitration_id, data, is_extended_id=is_extended_id,
                                     is_remote_frame=is_remote_frame,
                                     is_error_frame=is_error_frame, is_fd=is_fd)
+        verdict = result.verdict
+        accepted = result.accepted
         wheel = int(result.wheel) if result.wheel is not None else 0
-        self.counts.verdicts[wheel][result.verdict.value] += 1
-        out: list[AlertRecord] = []
+        # (``_value_``, the enum's documented attribute: ``.value`` is a Python-level property.)
+        counts.verdicts[wheel][verdict._value_] += 1
         sample = result.sample
         stream = self.streams.on_frame(t, result, data)
+        out: list[AlertRecord]
         if stream is not None:
-            out += self._on_stream(t, stream)
-        elif result.accepted and sample is not None:
-            if isinstance(sample, EmulatorStatus):
-                self.status = sample
-                self.streams.on_status(t, sample)
-            elif isinstance(sample, RoverPose):
-                self.pose = sample
-        if result.verdict in (Verdict.BAD_CRC, Verdict.WRONG_LENGTH, Verdict.BAD_FORMAT):
+            out = self._on_stream(t, stream)
+        else:
+            out = []
+            if accepted and sample is not None:
+                if isinstance(sample, EmulatorStatus):
+                    self.status = sample
+                    self.streams.on_status(t, sample)
+                elif isinstance(sample, RoverPose):
+                    self.pose = sample
+        if not accepted and (verdict is _BAD_CRC or verdict is _WRONG_LENGTH
+                             or verdict is _BAD_FORMAT):
             # UNKNOWN_ID is only counted: a shared bus carries other nodes' frames.
             out += self.fdi.on_corrupt(t, wheel or None)
         if self.last_frame_t_s is None or t > self.last_frame_t_s:
@@ -124,14 +151,14 @@ class MonitorPipeline:
         if t >= self._next_tick_s:
             out += self.fdi.on_tick(t)
             self._next_tick_s = t + TICK_PERIOD_S
-        self.counts.alerts += len(out)
-        if self.observers and (out or result.accepted):
+        counts.alerts += len(out)
+        if self.observers and (out or accepted):
             # The stream monitor may hand a wheel's sample to the detector a frame later (or
             # hold it): the verdict is the one of the sample the detector has just used.
-            verdict = None
+            diagnosis = None
             if stream is not None and isinstance(stream.release, MotorSample):
-                verdict = self.fdi.diagnosis(int(stream.release.wheel))
-            self._notify(t, sample if result.accepted else None, out, verdict)
+                diagnosis = self.fdi.diagnosis(int(stream.release.wheel))
+            self._notify(t, sample if accepted else None, out, diagnosis)
         return out
 
     def _on_stream(self, t: float, stream: StreamVerdict) -> list[AlertRecord]:

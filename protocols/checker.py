@@ -63,27 +63,23 @@ length, any type) and any flag values give a verdict.
 from __future__ import annotations
 
 import operator
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import Enum
 from types import MappingProxyType
-from typing import Final
+from typing import Final, NamedTuple
 
 from protocols.crc import frame_crc
 from protocols.telemetry import (
     COUNTER_MODULUS,
-    EMULATOR_STATUS_ID,
     FRAME_IDS,
     FRAME_LENGTH,
     MOTOR_THERMAL_IDS,
     RESERVED_MASK_BYTE6,
-    ROVER_POSE_ID,
     Sample,
     Wheel,
-    decode_emulator_status_fast,
-    decode_motor_telemetry_fast,
-    decode_motor_thermal_fast,
-    decode_rover_pose_fast,
+    checked_frame_decoder,
+    frozen_slot_setters,
     motor_telemetry_id,
 )
 
@@ -106,10 +102,20 @@ class Verdict(Enum):
     @property
     def accepted(self) -> bool:
         """True if the frame's sample may be used."""
-        return self in _ACCEPTED
+        return self is _OK or self is _OK_SOME_LOST or self is _INITIAL
 
 
 _ACCEPTED: Final = frozenset({Verdict.OK, Verdict.OK_SOME_LOST, Verdict.INITIAL})
+# The members as module names, for the hot path: ``Verdict.OK`` is a lookup through the enum's
+# metaclass each time, and set membership calls the members' ``__hash__``, Python code; identity
+# tests against these names are several times cheaper.
+_OK: Final = Verdict.OK
+_OK_SOME_LOST: Final = Verdict.OK_SOME_LOST
+_INITIAL: Final = Verdict.INITIAL
+_BAD_CRC: Final = Verdict.BAD_CRC
+_WRONG_LENGTH: Final = Verdict.WRONG_LENGTH
+_BAD_FORMAT: Final = Verdict.BAD_FORMAT
+_UNKNOWN_ID: Final = Verdict.UNKNOWN_ID
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,7 +137,25 @@ class CheckResult:
     @property
     def accepted(self) -> bool:
         """True if ``sample`` may be used."""
-        return self.verdict.accepted
+        verdict = self.verdict
+        return verdict is _OK or verdict is _OK_SOME_LOST or verdict is _INITIAL
+
+
+_SET_RESULT: Final = frozen_slot_setters(CheckResult)
+
+
+def _accepted_result(verdict: Verdict, arbitration_id: int, wheel: Wheel | None,
+                     sample: Sample, lost: int) -> CheckResult:
+    """``CheckResult(verdict, arbitration_id, wheel, sample, lost)`` for the hot path (every
+    accepted frame), built by its slot setters in half the time (see frozen_slot_setters)."""
+    set_verdict, set_arbitration_id, set_wheel, set_sample, set_lost = _SET_RESULT
+    result = object.__new__(CheckResult)
+    set_verdict(result, verdict)
+    set_arbitration_id(result, arbitration_id)
+    set_wheel(result, wheel)
+    set_sample(result, sample)
+    set_lost(result, lost)
+    return result
 
 
 @dataclass(frozen=True, slots=True)
@@ -167,16 +191,22 @@ class StreamState:
 
 
 class _Stream:
-    """Mutable per-identifier state, private to the checker."""
+    """Mutable per-identifier state, private to the checker, and what the identifier fixes:
+    its wheel, whether it is a MotorThermal frame, and its decoder."""
 
-    __slots__ = ("last", "candidate", "run", "counts", "lost")
+    __slots__ = ("last", "candidate", "run", "counts", "lost", "wheel", "thermal", "decode")
 
-    def __init__(self) -> None:
+    def __init__(self, arbitration_id: int) -> None:
         self.last: int | None = None
         self.candidate: int | None = None
         self.run = 0
-        self.counts: dict[Verdict, int] = dict.fromkeys(_VERDICTS, 0)
+        #: verdict counts, indexed by the verdict's position in ``_VERDICTS``
+        self.counts: list[int] = [0] * len(_VERDICTS)
         self.lost = 0
+        self.wheel: Wheel | None = _WHEELS.get(arbitration_id) or _THERMAL_WHEELS.get(
+            arbitration_id)
+        self.thermal = arbitration_id in _THERMAL_WHEELS
+        self.decode: Callable[[bytes], Sample] = checked_frame_decoder(arbitration_id)
 
     def forget(self) -> None:
         self.last = None
@@ -185,23 +215,46 @@ class _Stream:
 
 
 _VERDICTS: Final = tuple(Verdict)
+#: Position of each verdict in ``_VERDICTS``: the per-identifier counts are lists indexed by it
+#: (a dict keyed by the members would hash them, in Python, twice per frame).
+_POSITION: Final[dict[Verdict, int]] = {v: i for i, v in enumerate(_VERDICTS)}
 _WHEELS: Final[dict[int, Wheel]] = {motor_telemetry_id(w): w for w in Wheel}
 _THERMAL_WHEELS: Final[dict[int, Wheel]] = dict(zip(MOTOR_THERMAL_IDS, Wheel, strict=True))
 
 
-def _delta_table(max_delta: int) -> tuple[tuple[Verdict, int], ...]:
-    """(verdict, lost) for each counter delta 0..15: the transition table of the counter."""
+class _Step(NamedTuple):
+    """One row of the counter's transition table: the verdict of a counter delta, with what
+    the hot path needs of it precomputed."""
+
+    verdict: Verdict
+    position: int  # of the verdict in _VERDICTS
+    lost: int
+    accepted: bool
+
+
+def _step(verdict: Verdict, lost: int = 0) -> _Step:
+    return _Step(verdict, _POSITION[verdict], lost, verdict.accepted)
+
+
+def _delta_table(max_delta: int) -> tuple[_Step, ...]:
+    """(verdict, its position, lost, accepted) for each counter delta 0..15: the transition
+    table of the counter."""
     table = []
     for delta in range(COUNTER_MODULUS):
         if delta == 0:
-            table.append((Verdict.REPEATED, 0))
+            table.append(_step(Verdict.REPEATED))
         elif delta == 1:
-            table.append((Verdict.OK, 0))
+            table.append(_step(Verdict.OK))
         elif delta <= max_delta:
-            table.append((Verdict.OK_SOME_LOST, delta - 1))
+            table.append(_step(Verdict.OK_SOME_LOST, delta - 1))
         else:
-            table.append((Verdict.WRONG_SEQUENCE, 0))
+            table.append(_step(Verdict.WRONG_SEQUENCE))
     return tuple(table)
+
+
+#: The first frame of a stream (or the first after a reset or a resynchronisation).
+_INITIAL_STEP: Final = _step(Verdict.INITIAL)
+_UNKNOWN_POSITION: Final = _POSITION[Verdict.UNKNOWN_ID]
 
 
 def _as_bytes(data: object) -> bytes | None:
@@ -237,8 +290,9 @@ class FrameChecker:
     def __init__(self, config: CheckerConfig | None = None) -> None:
         self.config = config if config is not None else CheckerConfig()
         self._table = _delta_table(self.config.max_delta)
-        self._streams: dict[int, _Stream] = {i: _Stream() for i in FRAME_IDS}
-        self._unknown: dict[Verdict, int] = dict.fromkeys(_VERDICTS, 0)
+        self._streams: dict[int, _Stream] = {i: _Stream(i) for i in FRAME_IDS}
+        #: counts of frames of no identifier of the contract, indexed like ``_Stream.counts``
+        self._unknown: list[int] = [0] * len(_VERDICTS)
 
     # ------------------------------------------------------------------ checking
 
@@ -262,7 +316,7 @@ class FrameChecker:
                 arbitration_id, data, is_extended_id, is_remote_frame, is_error_frame, is_fd
             )
         except Exception:  # pragma: no cover - a last guard; every path above is total
-            self._unknown[Verdict.BAD_FORMAT] += 1
+            self._unknown[_POSITION[Verdict.BAD_FORMAT]] += 1
             return CheckResult(Verdict.BAD_FORMAT, None, None, None)
 
     def check_message(self, message: object) -> CheckResult:
@@ -277,7 +331,7 @@ class FrameChecker:
                 is_fd=getattr(message, "is_fd", False),
             )
         except Exception:  # a property that raises
-            self._unknown[Verdict.BAD_FORMAT] += 1
+            self._unknown[_POSITION[Verdict.BAD_FORMAT]] += 1
             return CheckResult(Verdict.BAD_FORMAT, None, None, None)
 
     def _check(
@@ -291,34 +345,43 @@ class FrameChecker:
     ) -> CheckResult:
         # 1. identifier
         ident: int | None
-        try:
-            ident = operator.index(arbitration_id)  # type: ignore[arg-type]
-        except Exception:
-            ident = None
+        if type(arbitration_id) is int:  # the usual case, without operator.index's try
+            ident = arbitration_id
+        else:
+            try:
+                ident = operator.index(arbitration_id)  # type: ignore[arg-type]
+            except Exception:
+                ident = None
         stream = self._streams.get(ident) if ident is not None else None
-        if stream is None or _flag(is_extended_id):
-            self._unknown[Verdict.UNKNOWN_ID] += 1
-            return CheckResult(Verdict.UNKNOWN_ID, ident, None, None)
+        # (``is not False`` first: a flag is almost always the bool False, and _flag is a call.)
+        if stream is None or (is_extended_id is not False and _flag(is_extended_id)):
+            self._unknown[_UNKNOWN_POSITION] += 1
+            return CheckResult(_UNKNOWN_ID, ident, None, None)
         assert ident is not None
-        wheel = _WHEELS.get(ident) or _THERMAL_WHEELS.get(ident)
+        wheel = stream.wheel
 
         # 2.-5. shape, CRC, reserved bits; a rejection here touches only the counts.
-        frame = _as_bytes(data)
-        rejected = _shape_verdict(ident, data, frame, is_remote_frame, is_error_frame, is_fd)
+        if type(data) is bytes:
+            frame: bytes | None = data
+        elif type(data) is bytearray:  # python-can's Message.data
+            frame = bytes(data)
+        else:
+            frame = _as_bytes(data)
+        rejected = _shape_verdict(ident, data, frame, is_remote_frame, is_error_frame, is_fd,
+                                  stream.thermal)
         if rejected is not None or frame is None:
-            rejected = rejected if rejected is not None else Verdict.BAD_FORMAT
-            stream.counts[rejected] += 1
+            rejected = rejected if rejected is not None else _BAD_FORMAT
+            stream.counts[_POSITION[rejected]] += 1
             return CheckResult(rejected, ident, wheel, None)
 
         # 6. alive counter
         counter = frame[6] & 0x0F
-        lost = 0
-        verdict: Verdict
+        step: _Step
         if stream.last is None:
-            verdict = Verdict.INITIAL
+            step = _INITIAL_STEP
         else:
-            verdict, lost = self._table[(counter - stream.last) % COUNTER_MODULUS]
-            if verdict is Verdict.WRONG_SEQUENCE or verdict is Verdict.REPEATED:
+            step = self._table[(counter - stream.last) % COUNTER_MODULUS]
+            if not step.accepted:  # REPEATED or WRONG_SEQUENCE: resynchronisation evidence
                 follows = stream.candidate is not None and (
                     (counter - stream.candidate) % COUNTER_MODULUS == 1
                 )
@@ -328,17 +391,17 @@ class FrameChecker:
                     stream.run = 1
                 stream.candidate = counter
                 if stream.run >= self.config.resync_frames:
-                    verdict = Verdict.INITIAL
-        if verdict not in _ACCEPTED:
-            stream.counts[verdict] += 1
+                    step = _INITIAL_STEP
+        verdict, position, lost, accepted = step
+        stream.counts[position] += 1
+        if not accepted:
             return CheckResult(verdict, ident, wheel, None)
 
         stream.last = counter
         stream.candidate = None
         stream.run = 0
-        stream.counts[verdict] += 1
         stream.lost += lost
-        return CheckResult(verdict, ident, wheel, _decode(ident, frame), lost)
+        return _accepted_result(verdict, ident, wheel, stream.decode(frame), lost)
 
     # ------------------------------------------------------------------ state
 
@@ -366,10 +429,11 @@ class FrameChecker:
     def counts(self, arbitration_id: int | None = None) -> Mapping[Verdict, int]:
         """Verdict counts of one identifier of the contract, or (``None``) of every frame."""
         if arbitration_id is not None:
-            return MappingProxyType(dict(self._streams[arbitration_id].counts))
-        total = dict(self._unknown)
+            counts = self._streams[arbitration_id].counts
+            return MappingProxyType(dict(zip(_VERDICTS, counts, strict=True)))
+        total = dict(zip(_VERDICTS, self._unknown, strict=True))
         for stream in self._streams.values():
-            for verdict, n in stream.counts.items():
+            for verdict, n in zip(_VERDICTS, stream.counts, strict=True):
                 total[verdict] += n
         return MappingProxyType(total)
 
@@ -379,7 +443,7 @@ class FrameChecker:
 
     def unknown_counts(self) -> Mapping[Verdict, int]:
         """Counts of frames that matched no identifier of the contract (UNKNOWN_ID, guards)."""
-        return MappingProxyType(dict(self._unknown))
+        return MappingProxyType(dict(zip(_VERDICTS, self._unknown, strict=True)))
 
     def lost_frames(self, arbitration_id: int) -> int:
         """Frames of one identifier reported lost so far (sum of OK_SOME_LOST ``lost``)."""
@@ -393,30 +457,22 @@ def _shape_verdict(
     is_remote_frame: object,
     is_error_frame: object,
     is_fd: object,
+    thermal: bool,
 ) -> Verdict | None:
-    """Checks 2-5 of the module docstring; ``None`` if the frame passes them all."""
-    if _flag(is_remote_frame) or _flag(is_error_frame) or _flag(is_fd):
-        return Verdict.BAD_FORMAT
+    """Checks 2-5 of the module docstring (``thermal``: a MotorThermal identifier); ``None`` if
+    the frame passes them all."""
+    # (A flag is almost always the bool False: ``is False`` spares the three _flag calls.)
+    if not (is_remote_frame is False and is_error_frame is False and is_fd is False) and (
+            _flag(is_remote_frame) or _flag(is_error_frame) or _flag(is_fd)):
+        return _BAD_FORMAT
     if frame is None:
-        return Verdict.WRONG_LENGTH if data is None else Verdict.BAD_FORMAT
+        return _WRONG_LENGTH if data is None else _BAD_FORMAT
     if len(frame) != FRAME_LENGTH:
-        return Verdict.WRONG_LENGTH
+        return _WRONG_LENGTH
     if frame[7] != frame_crc(ident, frame):
-        return Verdict.BAD_CRC
+        return _BAD_CRC
     if frame[6] & RESERVED_MASK_BYTE6:
-        return Verdict.BAD_FORMAT
-    if ident in _THERMAL_WHEELS and any(frame[2:6]):
-        return Verdict.BAD_FORMAT
+        return _BAD_FORMAT
+    if thermal and any(frame[2:6]):
+        return _BAD_FORMAT
     return None
-
-
-def _decode(arbitration_id: int, frame: bytes) -> Sample:
-    """Decode a frame that already passed every check (fast path, no second CRC)."""
-    if arbitration_id in _WHEELS:
-        return decode_motor_telemetry_fast(arbitration_id, frame, verify=False)
-    if arbitration_id == EMULATOR_STATUS_ID:
-        return decode_emulator_status_fast(frame, verify=False)
-    if arbitration_id in _THERMAL_WHEELS:
-        return decode_motor_thermal_fast(arbitration_id, frame, verify=False)
-    assert arbitration_id == ROVER_POSE_ID
-    return decode_rover_pose_fast(frame, verify=False)

@@ -96,6 +96,7 @@ from protocols.telemetry import (
     EmulatorStatus,
     MotorSample,
     ThermalSample,
+    frozen_slot_setters,
 )
 
 
@@ -109,15 +110,17 @@ class IntegrityReason(Enum):
     IMPLAUSIBLE = "implausible"
 
 
-#: Verdicts of frames that passed the CRC and shape checks (the ones judged here).
-_JUDGED: Final = frozenset(
-    {Verdict.OK, Verdict.OK_SOME_LOST, Verdict.INITIAL, Verdict.REPEATED,
-     Verdict.WRONG_SEQUENCE})
 _WHEEL_OF: Final[dict[int, int]] = {
     **dict(zip(MOTOR_TELEMETRY_IDS, WHEELS, strict=True)),
     **dict(zip(MOTOR_THERMAL_IDS, WHEELS, strict=True)),
 }
 _THERMAL: Final = frozenset(MOTOR_THERMAL_IDS)
+# Frames judged here: those that passed the CRC and shape checks, i.e. the accepted ones and
+# these two rejected verdicts. As module names, tested by identity on the hot path (``Verdict.X``
+# is a lookup through the enum's metaclass, and a frozenset of members would call their
+# ``__hash__``, Python code, for every frame).
+_REPEATED: Final = Verdict.REPEATED
+_WRONG_SEQUENCE: Final = Verdict.WRONG_SEQUENCE
 #: Simulated time over which the frame-time scale is measured from status frames.
 SCALE_BASELINE_MS: Final = 1000
 #: Status frames in a row that must agree before a new motor rate is believed.
@@ -196,11 +199,13 @@ class PlausibilityCheck:
 
     def motor(self, current_a: float, speed_rad_s: float, voltage_v: float) -> str | None:
         """``None`` if possible, else why not (words for an operator)."""
-        if not abs(voltage_v) <= self._v_max:
+        voltage_abs_v = abs(voltage_v)
+        speed_abs_rad_s = abs(speed_rad_s)
+        if not voltage_abs_v <= self._v_max:
             return f"voltage {voltage_v:.2f} V beyond {self._v_max:.1f} V"
-        if not abs(speed_rad_s) <= self._w_max:
+        if not speed_abs_rad_s <= self._w_max:
             return f"speed {speed_rad_s:.1f} rad/s beyond {self._w_max:.1f} rad/s"
-        i_max = self._i_scale * (abs(voltage_v) + self._ke_hi * abs(speed_rad_s)) + self._i_floor
+        i_max = self._i_scale * (voltage_abs_v + self._ke_hi * speed_abs_rad_s) + self._i_floor
         if not abs(current_a) <= i_max:
             return (f"current {current_a:.2f} A beyond the {i_max:.1f} A that "
                     f"{voltage_v:.2f} V at {speed_rad_s:.1f} rad/s can drive")
@@ -273,17 +278,25 @@ class StreamVerdict:
     release_t_s: float | None
 
 
+_SET_VERDICT: Final = frozen_slot_setters(StreamVerdict)
+
+
 class _Track:
-    """Sequence state of one identifier."""
+    """Sequence state of one identifier, with its wheel's alarm state (shared by the wheel's
+    two identifiers) and whether it is a MotorThermal identifier."""
 
-    __slots__ = ("last_counter", "last_t", "last_payload", "pending", "pending_t",
-                 "tokens", "tokens_t", "expected", "received", "first_t", "lost_by_counter",
-                 "steps", "learnt_period_s", "missing")
+    __slots__ = ("wheel", "wheel_state", "thermal", "last_counter", "last_t", "last_frame",
+                 "pending", "pending_t", "tokens", "tokens_t", "expected", "received",
+                 "first_t", "lost_by_counter", "steps", "learnt_period_s", "missing")
 
-    def __init__(self) -> None:
+    def __init__(self, wheel: int, wheel_state: _WheelState, thermal: bool) -> None:
+        self.wheel = wheel
+        self.wheel_state = wheel_state
+        self.thermal = thermal
         self.last_counter: int | None = None
         self.last_t = -math.inf
-        self.last_payload = b""
+        #: the last accepted frame (its bytes 0-5 are compared with a frame of equal counter)
+        self.last_frame = b""
         self.pending: MotorSample | ThermalSample | None = None
         self.pending_t = 0.0
         self.tokens: float | None = None
@@ -322,8 +335,9 @@ class StreamMonitor:
     def __init__(self, config: StreamConfig | None = None) -> None:
         self.config = config if config is not None else StreamConfig()
         self._plausible = PlausibilityCheck(self.config.plausibility)
-        self._tracks: dict[int, _Track] = {i: _Track() for i in _WHEEL_OF}
         self._wheels: dict[int, _WheelState] = {w: _WheelState() for w in WHEELS}
+        self._tracks: dict[int, _Track] = {
+            i: _Track(w, self._wheels[w], i in _THERMAL) for i, w in _WHEEL_OF.items()}
         self._motor_period_s = self.config.period_s
         self._time_scale = 1.0  # frame seconds per simulated second
         self._rate_hz: int | None = None
@@ -397,126 +411,146 @@ class StreamMonitor:
     def on_frame(self, t_s: float, result: CheckResult,
                  data: bytes | bytearray | memoryview | None) -> StreamVerdict | None:
         """Judge one checked frame at frame time ``t_s``; ``None`` if not a wheel's frame."""
-        ident = result.arbitration_id
-        track = self._tracks.get(ident) if ident is not None else None
-        if track is None or ident is None:
+        track = self._tracks.get(result.arbitration_id)  # type: ignore[arg-type]
+        if track is None:
             return None
-        wheel = _WHEEL_OF[ident]
-        ws = self._wheels[wheel]
-        if result.verdict not in _JUDGED or data is None or not math.isfinite(t_s):
-            return self._verdict(wheel, ws, t_s, None, "", False, None, None)
-        frame = bytes(data)
-        period = self.period_s(ident)
-        reason, detail = self._sequence(track, t_s, frame, period)
+        accepted = result.accepted
+        verdict = result.verdict
+        if (not (accepted or verdict is _REPEATED or verdict is _WRONG_SEQUENCE)
+                or data is None or not math.isfinite(t_s)):
+            # Not judged: a frame that failed the CRC or shape checks (or has no time).
+            return self._verdict(track.wheel, track.wheel_state, t_s, None, "", False, None,
+                                 None)
+        frame = data if type(data) is bytes else bytes(data)
+        counter = frame[6] & 0x0F
+        # period_s(), without the identifier look-up (every frame).
+        if track.thermal:
+            period = THERMAL_CYCLE_S * self._time_scale
+        elif self._rate_hz is None and track.learnt_period_s is not None:
+            period = track.learnt_period_s
+        else:
+            period = self._motor_period_s
+        reason, detail = self._sequence(track, t_s, frame, counter, period)
         bucket = self._bucket(track, t_s, period)
         if reason is None and bucket is not None:
             reason, detail = IntegrityReason.TOO_MANY_FRAMES, bucket
         implausible = False
-        sample = result.sample if result.accepted else None
-        if not isinstance(sample, MotorSample | ThermalSample):
-            sample = None
+        sample = result.sample if accepted else None
         if isinstance(sample, MotorSample):
             why = self._plausible.motor(sample.current_a, sample.speed_rad_s, sample.voltage_v)
         elif isinstance(sample, ThermalSample):
             why = self._plausible.temperature(sample.temperature_c)
         else:
-            why = None
+            sample, why = None, None
         if why is not None:
             implausible = True
             if reason is None:
                 reason, detail = IntegrityReason.IMPLAUSIBLE, why
-        if result.accepted:
-            if reason is None and ident not in _THERMAL:
+        if accepted:
+            if reason is None and not track.thermal and track.learnt_period_s is None:
                 self._learn_period(track, t_s, frame)
-            self._accept(track, t_s, frame, period, result.lost)
-        return self._conclude(wheel, ws, track, t_s, reason, detail, implausible, sample)
+            self._accept(track, t_s, counter, frame, period, result.lost)
+        return self._conclude(track, t_s, reason, detail, implausible, sample)
 
-    def _sequence(self, track: _Track, t_s: float, frame: bytes,
+    def _sequence(self, track: _Track, t_s: float, frame: bytes, counter: int,
                   period: float) -> tuple[IntegrityReason | None, str]:
         """The counter against the clock and the last accepted frame (module docstring)."""
-        if track.last_counter is None:
+        last_counter = track.last_counter
+        if last_counter is None:
             return None, ""
-        counter = frame[6] & 0x0F
         k = (t_s - track.last_t) / period
-        d = (counter - track.last_counter) % COUNTER_MODULUS
+        d = (counter - last_counter) % COUNTER_MODULUS
         cfg = self.config
         if d == 0:
             if k >= cfg.unverifiable_periods + 1.0:
                 return None, ""
-            if frame[:6] == track.last_payload and k < 0.5:
+            same = frame[:6] == track.last_frame[:6]
+            if same and k < 0.5:
                 return None, ""  # the same frame again within half a period: a duplicate
-            if frame[:6] != track.last_payload:
+            if not same:
                 return (IntegrityReason.CONTENT_CONFLICT,
                         f"two frames with counter {counter} and different content "
                         f"{(t_s - track.last_t) * 1000:.1f} ms apart")
             return IntegrityReason.REPEATED, f"counter {counter} repeated"
-        missed_t = track.missing.get(counter)
-        if (COUNTER_MODULUS - d <= LATE_COUNTS and missed_t is not None
-                and t_s - missed_t < LATE_COUNTS * period):
-            # A counter the stream skipped a moment ago, arriving now: a late (reordered)
-            # frame. A second source's frames a few counts behind reuse counters the stream
-            # has already had, and stay evidence.
-            del track.missing[counter]
-            return None, ""
+        if COUNTER_MODULUS - d <= LATE_COUNTS:
+            missed_t = track.missing.get(counter)
+            if missed_t is not None and t_s - missed_t < LATE_COUNTS * period:
+                # A counter the stream skipped a moment ago, arriving now: a late (reordered)
+                # frame. A second source's frames a few counts behind reuse counters the
+                # stream has already had, and stay evidence.
+                del track.missing[counter]
+                return None, ""
         if k < cfg.unverifiable_periods and d > k + cfg.ahead_tolerance:
             return (IntegrityReason.COUNTER_AHEAD,
-                    f"counter {track.last_counter} -> {counter} in {k:.1f} periods")
+                    f"counter {last_counter} -> {counter} in {k:.1f} periods")
         return None, ""
 
     def _bucket(self, track: _Track, t_s: float, period: float) -> str | None:
         """Token bucket of the frame rate; a message when a frame finds it empty."""
-        cap = self.config.burst_s / period + self.config.burst_slack
-        if track.tokens is None:
-            track.tokens = cap
+        cfg = self.config
+        cap = cfg.burst_s / period + cfg.burst_slack
+        tokens = track.tokens
+        if tokens is None:
+            tokens = cap
         elif t_s > track.tokens_t:
-            refill = (t_s - track.tokens_t) / period * self.config.rate_margin
-            track.tokens = min(cap, track.tokens + refill)
+            refill = (t_s - track.tokens_t) / period * cfg.rate_margin
+            tokens += refill
+            if not tokens < cap:  # min(cap, tokens), without the call
+                tokens = cap
         if t_s > track.tokens_t:
             track.tokens_t = t_s
-        track.tokens -= 1.0
-        if track.tokens < 0.0:
+        tokens -= 1.0
+        if tokens < 0.0:
             track.tokens = 0.0
             return f"more frames than one per {period * 1000:.1f} ms"
+        track.tokens = tokens
         return None
 
     @staticmethod
-    def _accept(track: _Track, t_s: float, frame: bytes, period: float, lost: int) -> None:
+    def _accept(track: _Track, t_s: float, counter: int, frame: bytes, period: float,
+                lost: int) -> None:
+        last_t = track.last_t
         if track.first_t is None:
             track.first_t = t_s
             track.expected = 1.0
-        elif t_s > track.last_t:
-            track.expected += (t_s - track.last_t) / period
+        elif t_s > last_t:
+            track.expected += (t_s - last_t) / period
         track.received += 1
         track.lost_by_counter += lost
-        counter = frame[6] & 0x0F
-        if track.last_counter is not None:
-            step = (counter - track.last_counter) % COUNTER_MODULUS
+        last_counter = track.last_counter
+        missing = track.missing
+        if last_counter is not None:
+            step = (counter - last_counter) % COUNTER_MODULUS
             if 1 < step <= LATE_COUNTS + 1:
                 for k in range(1, step):
-                    track.missing[(track.last_counter + k) % COUNTER_MODULUS] = t_s
-            if len(track.missing) > COUNTER_MODULUS:
-                track.missing.clear()
-        track.missing.pop(counter, None)
+                    missing[(last_counter + k) % COUNTER_MODULUS] = t_s
+            if len(missing) > COUNTER_MODULUS:
+                missing.clear()
+        if missing:
+            missing.pop(counter, None)
         track.last_counter = counter
-        track.last_t = max(t_s, track.last_t)
-        track.last_payload = frame[:6]
+        if not last_t > t_s:  # max(t_s, last_t), without the call
+            track.last_t = t_s
+        track.last_frame = frame
 
-    def _conclude(self, wheel: int, ws: _WheelState, track: _Track, t_s: float,
-                  reason: IntegrityReason | None, detail: str, implausible: bool,
+    def _conclude(self, track: _Track, t_s: float, reason: IntegrityReason | None,
+                  detail: str, implausible: bool,
                   sample: MotorSample | ThermalSample | None) -> StreamVerdict:
         cfg = self.config
+        ws = track.wheel_state
         if reason is not None:
             ws.counts[reason] += 1
             ws.last_anomaly_t = t_s
             ws.anomalies.append(t_s)
             ws.reason, ws.detail = reason, detail
             track.pending = None  # the frame before this one is not to be trusted either
-        while ws.anomalies and ws.anomalies[0] <= t_s - cfg.alarm_window_s:
-            ws.anomalies.popleft()
+        anomalies = ws.anomalies
+        while anomalies and anomalies[0] <= t_s - cfg.alarm_window_s:
+            anomalies.popleft()
         changed = False
         if not ws.alarmed and reason is not None and (
                 reason is IntegrityReason.CONTENT_CONFLICT
-                or len(ws.anomalies) >= cfg.alarm_anomalies):
+                or len(anomalies) >= cfg.alarm_anomalies):
             ws.alarmed = changed = True
         elif ws.alarmed and t_s - ws.last_anomaly_t >= cfg.clear_s:
             ws.alarmed = False
@@ -533,8 +567,22 @@ class StreamMonitor:
                 track.pending, track.pending_t = sample, t_s
         elif held:
             track.pending = None
-        return self._verdict(wheel, ws, t_s, reason, detail, implausible, release, release_t,
-                             changed=changed, held=held)
+        # StreamVerdict(track.wheel, not ws.alarmed, changed, held, reason, detail or
+        # ws.detail, implausible, release, release_t), built by its slot setters in half the
+        # time (see frozen_slot_setters): one per frame.
+        (set_wheel, set_consistent, set_changed, set_held, set_reason, set_detail,
+         set_implausible, set_release, set_release_t) = _SET_VERDICT
+        verdict = object.__new__(StreamVerdict)
+        set_wheel(verdict, track.wheel)
+        set_consistent(verdict, not ws.alarmed)
+        set_changed(verdict, changed)
+        set_held(verdict, held)
+        set_reason(verdict, reason)
+        set_detail(verdict, detail or ws.detail)
+        set_implausible(verdict, implausible)
+        set_release(verdict, release)
+        set_release_t(verdict, release_t)
+        return verdict
 
     def _verdict(self, wheel: int, ws: _WheelState, t_s: float,
                  reason: IntegrityReason | None, detail: str, implausible: bool,

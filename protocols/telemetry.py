@@ -37,14 +37,16 @@ Pure: no I/O and no bus access.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import operator
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, partial
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Final
+from typing import TYPE_CHECKING, Any, Final
 
 from protocols.crc import frame_crc
 from protocols.domain import Wheel
@@ -156,6 +158,26 @@ class ThermalSample:
 
 
 Sample = MotorSample | EmulatorStatus | RoverPose | ThermalSample
+
+
+# --------------------------------------------------------------------------- hot-path objects
+
+
+def frozen_slot_setters(cls: type) -> tuple[Callable[[Any, Any], None], ...]:
+    """The slot setters of the frozen, slotted dataclass ``cls``, in field order: for hot-path
+    constructors that build ``cls(*values)`` in half the time.
+
+    A frozen dataclass's ``__init__`` sets each field with ``object.__setattr__`` (plain
+    assignment raises), ~0.1 us a field; ``obj = object.__new__(cls)`` and then each setter
+    ``set_field(obj, value)`` makes the same object (same class, same slots, equal, the same
+    repr and hash) in about half the time. Only for classes without ``__post_init__`` and
+    with every field given. TypeError for any other class.
+    """
+    params = getattr(cls, "__dataclass_params__", None)
+    if (params is None or not params.frozen or "__slots__" not in cls.__dict__
+            or hasattr(cls, "__post_init__")):
+        raise TypeError(f"{cls.__name__} is not a frozen, slotted dataclass")
+    return tuple(cls.__dict__[f.name].__set__ for f in dataclasses.fields(cls))
 
 
 # --------------------------------------------------------------------------- database
@@ -731,6 +753,57 @@ def decode_frame(
         return decode_rover_pose_fast(data, verify=verify)
     if arbitration_id in _WHEEL_BY_THERMAL_ID:
         return decode_motor_thermal_fast(arbitration_id, data, verify=verify)
+    raise FrameError(f"0x{arbitration_id:X} is not a rover-hil frame")
+
+
+_MOTOR_SETTERS: Final = frozen_slot_setters(MotorSample)
+_THERMAL_SETTERS: Final = frozen_slot_setters(ThermalSample)
+
+
+def checked_frame_decoder(arbitration_id: int) -> Callable[[bytes], Sample]:
+    """The decoder of one identifier's frames that have passed every check of
+    :class:`~protocols.checker.FrameChecker` (8 bytes, CRC, reserved bits): ``frame -> sample``,
+    the same value as ``decode_frame(arbitration_id, frame, verify=False)``, without the
+    dispatch on the identifier and the length check (the checker keeps one per identifier).
+    FrameError for an identifier of no rover-hil frame."""
+    new = object.__new__
+    motor_wheel = _WHEEL_BY_ID.get(arbitration_id)
+    thermal_wheel = _WHEEL_BY_THERMAL_ID.get(arbitration_id)
+    if motor_wheel is not None:
+        wheel, unpack_motor = motor_wheel, _MOTOR_STRUCT.unpack
+        set_wheel, set_current, set_speed, set_voltage, set_counter = _MOTOR_SETTERS
+
+        def motor(frame: bytes) -> Sample:
+            current_raw, speed_raw, voltage_raw, byte6, _ = unpack_motor(frame)
+            # MotorSample(wheel, ...) as decode_motor_telemetry_fast makes it (raw * scale),
+            # built by its slot setters (see frozen_slot_setters): one per frame.
+            sample = new(MotorSample)
+            set_wheel(sample, wheel)
+            set_current(sample, current_raw * CURRENT_A_PER_BIT)
+            set_speed(sample, speed_raw * SPEED_RAD_S_PER_BIT)
+            set_voltage(sample, voltage_raw * VOLTAGE_V_PER_BIT)
+            set_counter(sample, byte6 & 0x0F)
+            return sample
+
+        return motor
+    if thermal_wheel is not None:
+        hot_wheel, unpack_thermal = thermal_wheel, _THERMAL_STRUCT.unpack
+        set_hot_wheel, set_temperature, set_hot_counter = _THERMAL_SETTERS
+
+        def thermal(frame: bytes) -> Sample:
+            raw, _, byte6, _ = unpack_thermal(frame)
+            # ThermalSample(hot_wheel, raw * TEMPERATURE_C_PER_BIT, byte6 & 0x0F), as above.
+            sample = new(ThermalSample)
+            set_hot_wheel(sample, hot_wheel)
+            set_temperature(sample, raw * TEMPERATURE_C_PER_BIT)
+            set_hot_counter(sample, byte6 & 0x0F)
+            return sample
+
+        return thermal
+    if arbitration_id == EMULATOR_STATUS_ID:
+        return partial(decode_emulator_status_fast, verify=False)
+    if arbitration_id == ROVER_POSE_ID:
+        return partial(decode_rover_pose_fast, verify=False)
     raise FrameError(f"0x{arbitration_id:X} is not a rover-hil frame")
 
 

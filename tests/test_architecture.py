@@ -12,7 +12,10 @@ imports neither.
 
 Named exceptions, with their reason: ``ground_station.baseline`` uses filterpy, whose imports
 (scipy, matplotlib helpers) load ``threading``, ``socket`` and ``subprocess``; the baseline
-itself calls none of them. ``ground_station.mavlink_out`` uses pymavlink's generated dialect,
+itself calls none of them. ``ground_station.detector_bank`` compiles the detector with numba,
+whose import loads ``threading``, ``socket``, ``subprocess``, ``select`` and ``signal``; the
+kernel calls none of them, and the FDI imports it only when a ``RoverFdi`` is made, so the
+pipeline's import stays light. ``ground_station.mavlink_out`` uses pymavlink's generated dialect,
 which loads ``threading``; it never imports ``mavutil`` (the transport).
 """
 
@@ -40,7 +43,8 @@ CORE = [
     "emulator.motor", "emulator.faults", "emulator.thermal", "emulator.rover",
     "emulator.control", "emulator.mission", "emulator.sim", "emulator.sensors",
     "emulator.runtime",
-    "ground_station.detector", "ground_station.lifecycle", "ground_station.fdi",
+    "ground_station.detector", "ground_station.detector_bank", "ground_station.lifecycle",
+    "ground_station.fdi",
     "ground_station.baseline", "ground_station.mavlink_out", "ground_station.errors",
     "protocols.errors", "emulator.errors",
 ]
@@ -49,6 +53,8 @@ EXCEPTIONS: dict[str, frozenset[str]] = {
     "ground_station.baseline": frozenset({"threading", "socket", "subprocess", "select",
                                           "signal"}),  # via filterpy
     "ground_station.mavlink_out": frozenset({"threading"}),  # via pymavlink's dialect
+    "ground_station.detector_bank": frozenset({"threading", "socket", "subprocess", "select",
+                                               "signal"}),  # via numba
 }
 
 _PROBE = """
