@@ -62,6 +62,7 @@ from numba import njit
 from ground_station.detector import DetectorConfig, WheelStatus, WheelVerdict
 from ground_station.errors import ConfigError
 from protocols.domain import ShortModel
+from protocols.telemetry import frozen_slot_setters
 
 FloatArray = npt.NDArray[np.float64]
 Int8Array = npt.NDArray[np.int8]
@@ -1041,20 +1042,43 @@ _STATUS_OF = {float(k): status for k, status in enumerate(STATUS_CODES)}
 _MODEL_OF = {float(k): model for k, model in enumerate(MODEL_CODES)}
 
 
+# WheelVerdict is built once per sample on the live path: its frozen __init__ sets each of the
+# 15 fields through object.__setattr__ (~1.7 us in all); the slot setters build the very same
+# object (equal, same repr and hash) in about half that (protocols.telemetry.frozen_slot_setters).
+(_SET_T, _SET_STATUS, _SET_RESIDUAL, _SET_SIGMA, _SET_STAT, _SET_MODEL, _SET_RATIO, _SET_ODDS,
+ _SET_NOISE, _SET_R, _SET_K, _SET_CHANGE, _SET_RATIO_A, _SET_RATIO_B,
+ _SET_NOISE_FAST) = frozen_slot_setters(WheelVerdict)
+_new_object = object.__new__
+
+
 def _make_verdict(row: list[float]) -> WheelVerdict:
     """The WheelVerdict of a verdict row (N_VERDICT Python floats) that holds a verdict."""
     (t_s, status, residual_v, sigma_v, stat, model, ratio, log_odds, noise_v, r_ohm, k_v_s_rad,
      change_t_s, ratio_a, ratio_b, noise_fast_v) = row
     short = _MODEL_OF.get(model)
+    v = _new_object(WheelVerdict)
+    _SET_T(v, t_s)
+    _SET_STATUS(v, _STATUS_OF[status])
+    _SET_RESIDUAL(v, residual_v)
+    _SET_SIGMA(v, sigma_v)
+    _SET_STAT(v, stat)
+    _SET_ODDS(v, log_odds)
+    _SET_NOISE(v, noise_v)
+    _SET_R(v, r_ohm)
+    _SET_K(v, k_v_s_rad)
+    _SET_CHANGE(v, None if change_t_s != change_t_s else change_t_s)
+    _SET_NOISE_FAST(v, noise_fast_v)
     if short is None:
-        return WheelVerdict(t_s, _STATUS_OF[status], residual_v, sigma_v, stat, None, None,
-                            log_odds, noise_v, r_ohm, k_v_s_rad,
-                            None if change_t_s != change_t_s else change_t_s, None, None,
-                            noise_fast_v)
-    return WheelVerdict(t_s, _STATUS_OF[status], residual_v, sigma_v, stat, short, ratio,
-                        log_odds, noise_v, r_ohm, k_v_s_rad,
-                        None if change_t_s != change_t_s else change_t_s, ratio_a, ratio_b,
-                        noise_fast_v)
+        _SET_MODEL(v, None)
+        _SET_RATIO(v, None)
+        _SET_RATIO_A(v, None)
+        _SET_RATIO_B(v, None)
+    else:
+        _SET_MODEL(v, short)
+        _SET_RATIO(v, ratio)
+        _SET_RATIO_A(v, ratio_a)
+        _SET_RATIO_B(v, ratio_b)
+    return v
 
 
 def _verdict_of(row: list[float]) -> WheelVerdict | None:

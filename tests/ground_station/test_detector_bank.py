@@ -584,3 +584,18 @@ def test_wheel_detector_refuses_a_foreign_config_or_channel() -> None:
     with pytest.raises(ConfigError):
         WheelDetector(channel=0)
     assert WheelDetector(bank=bank, channel=0).channel == 0
+
+
+def test_verdicts_built_by_slot_setters_equal_constructed_ones(
+        fleet: list[tuple[np.ndarray, ...]]) -> None:
+    """The bank builds each WheelVerdict without its __init__: the object is the same one the
+    constructor makes (equal, same hash and repr), with and without a model."""
+    bank = DetectorBank(n_channels=1)
+    seen_model = seen_none = False
+    for op in _samples(fleet[4 + 1], 0):  # wheel 2 of the abrupt A rover: healthy, then A
+        v = bank.update(0, *op[2:])
+        again = WheelVerdict(*(getattr(v, f.name) for f in dataclasses.fields(v)))
+        assert v == again and hash(v) == hash(again) and repr(v) == repr(again)
+        seen_model |= v.model is not None
+        seen_none |= v.model is None
+    assert seen_model and seen_none
