@@ -137,12 +137,16 @@ class AlertSinks:
             for url in urls:
                 if url in ("", "none"):
                     continue
-                from ground_station.mavlink_out import MavlinkOutput, MavlinkReporter
+                from ground_station.mavlink_out import (
+                    MavlinkOutput,
+                    MavlinkReporter,
+                    reporter_config,
+                )
 
                 out = MavlinkOutput(url, system_id=args.mavlink_sysid,
                                     signing_key_file=args.mavlink_key,
                                     allow_remote=args.mavlink_allow_remote)
-                self.mavlink.append((out, MavlinkReporter(out.mav)))
+                self.mavlink.append((out, MavlinkReporter(out.mav, reporter_config(args))))
         except Exception:
             self.close()
             raise

@@ -129,11 +129,15 @@ class RoverOutputs:
             for url in urls:
                 if url in ("", "none"):
                     continue
-                from ground_station.mavlink_out import MavlinkOutput, MavlinkReporter
+                from ground_station.mavlink_out import (
+                    MavlinkOutput,
+                    MavlinkReporter,
+                    reporter_config,
+                )
 
                 out = MavlinkOutput(url, system_id=rover.sysid, signing_key_file=args.mavlink_key,
                                     allow_remote=args.mavlink_allow_remote)
-                self.mavlink.append((out, MavlinkReporter(out.mav)))
+                self.mavlink.append((out, MavlinkReporter(out.mav, reporter_config(args))))
         except Exception:
             self.close()
             raise
@@ -180,7 +184,10 @@ class FleetMonitor:
 
         self.args = args
         self.session = session
-        self.core = FleetCore(args.fleet_member, sysid_base=args.mavlink_sysid)
+        from ground_station.motor_file import fdi_config
+
+        self.core = FleetCore(args.fleet_member, sysid_base=args.mavlink_sysid,
+                              config=fdi_config(getattr(args, "motor", None)))
         self.outputs: dict[str, RoverOutputs] = {}
         self.file: IO[str] | None = None
         self._own_file = False
@@ -330,6 +337,9 @@ def _check(args: argparse.Namespace) -> None:
         raise GroundStationError(f"--duration must be > 0, got {args.duration}")
     if args.alert_history < 1:
         raise GroundStationError(f"--alert-history must be >= 1, got {args.alert_history}")
+    from ground_station.motor_file import fdi_config
+
+    fdi_config(getattr(args, "motor", None))  # a bad motor file fails before the session opens
 
 
 def fleet_net(args: argparse.Namespace) -> Any:

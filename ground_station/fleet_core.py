@@ -32,7 +32,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import Enum
 
-from ground_station.fdi import RoverSnapshot
+from ground_station.fdi import FdiConfig, RoverSnapshot
 from ground_station.pipeline import MonitorPipeline
 from protocols.alerts import AlertRecord, AlertState
 from protocols.downlink import DecodedBatch, DownlinkError, DownlinkReceiver, decode_batch
@@ -197,8 +197,11 @@ class FleetCore:
     ``sysid_base``: the first MAVLink system id for rovers without a number.
     """
 
-    def __init__(self, member: str | None = None, sysid_base: int = 1) -> None:
+    def __init__(self, member: str | None = None, sysid_base: int = 1,
+                 config: FdiConfig | None = None) -> None:
         self.member = member
+        #: The FDI configuration (the nominal motor of ``--motor``) of every rover's pipeline.
+        self.config = config
         self.sysid_base = sysid_base
         self.rovers: dict[str, FleetRover] = {}
         self.members: frozenset[str] = frozenset({member}) if member else frozenset()
@@ -262,7 +265,7 @@ class FleetCore:
     def _add(self, rover_id: str) -> FleetRover:
         taken = {r.sysid for r in self.rovers.values()}
         rover = FleetRover(rover_id, assign_sysid(rover_id, taken, self.sysid_base),
-                           MonitorPipeline(rover_id))
+                           MonitorPipeline(rover_id, self.config))
         self.rovers[rover_id] = rover
         return rover
 

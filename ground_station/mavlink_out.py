@@ -42,6 +42,7 @@ from ground_station.mavlink_reporter import (
     WheelReport,
     alert_text,
     failure_flags,
+    reporter_config,
     rpm_from_rad_s,
     statustext_chunks,
     temperature_cdeg,
@@ -61,6 +62,6 @@ __all__ = [
     "MAVLink_esc_info_message", "MAVLink_esc_status_message",
     "MAVLink_esc_telemetry_1_to_4_message", "MavlinkOutput", "MavlinkOutputError",
     "MavlinkReporter", "ReporterConfig", "Severity", "SysStatusSensor", "WheelReport",
-    "alert_text", "check_url", "failure_flags",
-    "register_esc_messages", "rpm_from_rad_s", "statustext_chunks", "temperature_cdeg",
+    "alert_text", "check_url", "failure_flags", "register_esc_messages", "reporter_config",
+    "rpm_from_rad_s", "statustext_chunks", "temperature_cdeg",
 ]

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 from pymavlink.dialects.v20.common import MAVLink
@@ -496,3 +496,11 @@ def _clamp(value: float | None, scale: float, top: int) -> int:
 
 def _usec(now_s: float) -> int:
     return max(0, round(now_s * 1e6))
+
+
+def reporter_config(args: Any) -> ReporterConfig:
+    """The reporter's configuration for a monitor's command line: the over-current threshold is
+    the rated current of ``--motor`` (Table I without one)."""
+    from ground_station.motor_file import rated_current_a
+
+    return ReporterConfig(rated_current_a=rated_current_a(getattr(args, "motor", None)))

@@ -32,7 +32,7 @@ from typing import Any
 from ground_station.fdi import FdiConfig, RoverFdi, WheelDiagnosis
 from protocols.alerts import AlertRecord
 from protocols.checker import FrameChecker, Verdict
-from protocols.stream import StreamConfig, StreamMonitor, StreamVerdict
+from protocols.stream import Plausibility, StreamConfig, StreamMonitor, StreamVerdict
 from protocols.telemetry import EmulatorStatus, MotorSample, RoverPose, Sample, ThermalSample
 
 #: ticks of the loss watch are only needed this often (telemetry seconds)
@@ -87,6 +87,10 @@ class MonitorPipeline:
         self.rover_id = rover_id
         self.observers: list[Observer] = list(observers)
         self.checker = FrameChecker()
+        if stream_config is None and config is not None:
+            # The stream's physical bounds come from the same motor the FDI judges against: a
+            # 24 V rover's genuine frames are beyond Table I's 13.7 V and would be withheld.
+            stream_config = StreamConfig(plausibility=Plausibility(motor=config.detector.motor))
         self.streams = StreamMonitor(stream_config)
         self.fdi = RoverFdi(rover_id, config)
         self.counts = PipelineCounts()
