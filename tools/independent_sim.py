@@ -29,6 +29,14 @@ by more than 1e-4 relative.
 
 Run ``python tools/independent_sim.py --out DIR`` to write every scenario, or add ``--check``
 to replay each file through ``python -m rover_hil replay`` and score the alerts.
+
+Other rovers: ``--motor NAME`` picks a built-in motor set (``MOTOR_SETS``; ``table1``, the
+paper's motor on a Lynxmotion-class body, is the default and gives the same logs as before).
+Each set is a motor (R, L, Ke, Kt at the wheel, friction, inertia, supply, rated current) with a
+body, PI gains, sensor noise and thermal constants that make a sensible drive for it.  With
+``--check`` a set other than ``table1`` is also written as a ``[motor]`` TOML file
+(``DIR/motor_NAME.toml``, see protocols/motor.py for the keys) and passed to the replay with
+``--motor``, so the ground station judges the wheels against the rover's own nominal motor.
 """
 
 from __future__ import annotations
@@ -190,6 +198,123 @@ SIG_I, SIG_W, SIG_V = 0.005, 0.02, 0.005
 EPOCH = 1.8e9
 
 
+@dataclass(frozen=True)
+class MotorSet:
+    """One rover: its wheel motor (constants at the wheel, i.e. gearbox output), body, speed
+    loop, sensor noise and winding thermal constants.  ``TABLE1`` holds the module constants
+    above; the others are alternative rovers for ``--motor``."""
+
+    name: str
+    note: str
+    # motor (at the wheel), nominal at T_REF
+    R: float                 # ohm
+    L: float                 # H
+    Ke: float                # V s/rad
+    Kt: float                # N m/A
+    b: float                 # N m s/rad, viscous friction (gearbox) at the wheel
+    J: float                 # kg m^2, wheel + reflected rotor inertia
+    v_supply: float          # V
+    rated_current: float     # A, continuous
+    # body
+    mass: float              # kg
+    r_wheel: float           # m
+    track: float             # m
+    wheelbase: float         # m
+    c_slip: float            # N per (m/s) of slip, per wheel
+    crr: float
+    mu_lat: float
+    # speed loop and sensors
+    kp: float                # V per rad/s
+    ki: float                # V per rad
+    sig_i: float             # A
+    sig_w: float             # rad/s
+    sig_v: float             # V
+    # winding thermal (normal, hot): (K/W, J/K)
+    thermal: tuple = (8.0, 40.0)
+    thermal_hot: tuple = (21.0, 1.45)
+    # for the motor file the monitor is given (protocols/motor.py)
+    tolerance: float = 0.05
+    ambient_min_c: float = -20.0
+    ambient_max_c: float = 50.0
+    max_winding_rise_k: float = 60.0
+    load_torque: float = 0.05
+
+    @property
+    def iz(self) -> float:
+        return self.mass * (self.track ** 2 + self.wheelbase ** 2) / 12.0 * 1.3
+
+    def motor_toml(self) -> str:
+        """The rover's nominal motor as a ``[motor]`` table (protocols/motor.py keys)."""
+        keys = [
+            ("resistance_ohm", self.R, "at reference_temperature_c"),
+            ("inductance_h", self.L, ""),
+            ("emf_constant_v_s_rad", self.Ke, "at the wheel"),
+            ("torque_constant_nm_a", self.Kt, "at the wheel"),
+            ("viscous_friction_nm_s_rad", self.b, ""),
+            ("inertia_kg_m2", self.J, "wheel + reflected rotor"),
+            ("load_torque_nm", self.load_torque, ""),
+            ("rated_current_a", self.rated_current, ""),
+            ("supply_voltage_v", self.v_supply, ""),
+            ("tolerance_rel", self.tolerance, "spread of R, Ke, Kt on every run"),
+            ("reference_temperature_c", T_REF, "the simulator's reference"),
+            ("resistance_temp_coeff_per_k", ALPHA_CU, "copper"),
+            ("ambient_min_c", self.ambient_min_c, ""),
+            ("ambient_max_c", self.ambient_max_c, ""),
+            ("max_winding_rise_k", self.max_winding_rise_k, ""),
+        ]
+        lines = [f"# {self.name}: {self.note}", "# written by tools/independent_sim.py", "[motor]"]
+        for k, v, c in keys:
+            lines.append(f"{k} = {float(v)!r}" + (f"    # {c}" if c else ""))
+        return "\n".join(lines) + "\n"
+
+
+TABLE1 = MotorSet(
+    name="table1", note="paper Table I motor (12 V Lynxmotion-class gear motor), 3 kg rover",
+    R=R_NOM, L=L_NOM, Ke=KE_NOM, Kt=KT_NOM, b=B_VISC, J=J_WHEEL, v_supply=V_SUPPLY,
+    rated_current=1.6, mass=MASS, r_wheel=R_WHEEL, track=TRACK, wheelbase=WHEELBASE,
+    c_slip=C_SLIP, crr=CRR, mu_lat=MU_LAT, kp=KP, ki=KI, sig_i=SIG_I, sig_w=SIG_W, sig_v=SIG_V,
+    thermal=(8.0, 40.0), thermal_hot=(21.0, 1.45))
+
+# Each set below is a drive sized for its motor; measured on this tool's own scenarios (cruise =
+# 0.9 m/s straight, 5-11 s of healthy_50hz; peaks over healthy_spread_hot/_slopes_turns):
+#   table1  cruise 0.44 A (28 % of rated), 7.0 V, 15 rad/s; peak 1.04 A, 10.3 V; hot +41 K
+#   small   cruise 1.28 A (43 % of rated), 4.9 V, 30 rad/s; peak 2.9 A, 7.1 V; hot +40 K
+#   large   cruise 1.17 A (23 % of rated), 13.4 V, 14 rad/s; peak 4.4 A, 17.6 V; hot +39 K
+# Every value stays far inside the MotorTelemetry ranges (+-32.767 A at 1 mA, +-327.67 rad/s at
+# 0.01 rad/s, +-32.767 V at 1 mV).  Speeds are at the wheel: a motor whose Ke/w were given at
+# the motor shaft (the small one turns ~30x faster there, ~1,000 rad/s at cruise) could not be
+# sent as WheelSpeed, nor could a 48 V drive or one drawing more than 32.8 A (a Model B short
+# of the large motor beyond delta ~0.75-0.8, Kt down to 4-6 %, would need more on a climb).
+
+# A small, fast can motor (about 28,000 rpm no-load) behind a ~30:1 gearbox: at the wheel
+# Ke = Kt = 0.12 (100 rad/s no-load at 12 V), R 1 ohm (12 A stall), L 0.15 mH (L/R 0.15 ms),
+# rated 3 A continuous.  6 kg rover on 6 cm wheels: gearbox friction dominates the load,
+# ~2 A on a 15 % climb.  Reflected rotor inertia N^2 J_rotor ~ 1e-3 kg m^2.  A cheaper,
+# noisier current sensor (10 mA) and a 50 mrad/s speed noise at twice the speed.
+# PI gains chosen for about the same speed tracking (rms error ~1.5 % of cruise) as Table I's.
+SMALL = MotorSet(
+    name="small", note="small high-speed motor with ~30:1 gearbox, 12 V, 6 kg rover",
+    R=1.0, L=0.15e-3, Ke=0.12, Kt=0.12, b=0.004, J=0.0012, v_supply=12.0, rated_current=3.0,
+    mass=6.0, r_wheel=0.03, track=0.22, wheelbase=0.20, c_slip=120.0, crr=0.08, mu_lat=0.3,
+    kp=0.5, ki=3.0, sig_i=0.01, sig_w=0.05, sig_v=0.01,
+    thermal=(5.0, 60.0), thermal_hot=(9.5, 3.2), load_torque=0.02)
+
+# A larger 24 V gear motor: at the wheel Ke = Kt = 0.9 (26.7 rad/s no-load), R 0.8 ohm (30 A
+# stall), L 1 mH (L/R 1.25 ms, still handled exactly by the ZOH step), rated 5 A.  40 kg rover
+# on 13 cm wheels: ~2.3 A and ~16 V on a 15 % climb; its skid-steer turning moment exceeds
+# the rolling load, so the inner wheels brake (negative current) in turns.  A +-30 A Hall
+# current sensor (20 mA noise).  Better cooled than the small motor.  Here R I is only ~8 %
+# of Ke w at cruise (Table I: ~33 %): an efficient motor, whose Model A signature is small.
+LARGE = MotorSet(
+    name="large", note="larger 24 V gear motor, 40 kg rover",
+    R=0.8, L=1.0e-3, Ke=0.9, Kt=0.9, b=0.04, J=0.04, v_supply=24.0, rated_current=5.0,
+    mass=40.0, r_wheel=0.065, track=0.50, wheelbase=0.45, c_slip=800.0, crr=0.08, mu_lat=0.3,
+    kp=2.0, ki=15.0, sig_i=0.02, sig_w=0.02, sig_v=0.01,
+    thermal=(3.0, 150.0), thermal_hot=(9.0, 6.7), load_torque=0.5)
+
+MOTOR_SETS = {m.name: m for m in (TABLE1, SMALL, LARGE)}
+
+
 @dataclass
 class Fault:
     wheel: int
@@ -321,11 +446,12 @@ def build_profile(profile: str, duration: float, t: np.ndarray):
 # Simulation
 # ----------------------------------------------------------------------------------------
 
-def discretize(R, L, Ke, Kt):
+def discretize(R, L, Ke, Kt, ms: MotorSet = TABLE1):
     n = 10
     A = np.zeros((n, n))
     B = np.zeros((n, n))
-    r, hw = R_WHEEL, TRACK / 2
+    r, hw = ms.r_wheel, ms.track / 2
+    J_WHEEL, B_VISC, C_SLIP, MASS, IZ = ms.J, ms.b, ms.c_slip, ms.mass, ms.iz
     for k in range(4):
         A[k, k] = -R[k] / L[k]
         A[k, 4 + k] = -Ke[k] / L[k]
@@ -352,8 +478,13 @@ def discretize(R, L, Ke, Kt):
     return E[:n, :n].copy(), E[:n, n:].copy()
 
 
-def simulate(sc: Scenario) -> dict:
+def simulate(sc: Scenario, ms: MotorSet = TABLE1) -> dict:
     rng = np.random.default_rng(sc.seed)
+    R_WHEEL, TRACK, WHEELBASE, MASS = ms.r_wheel, ms.track, ms.wheelbase, ms.mass
+    CRR, MU_LAT = ms.crr, ms.mu_lat
+    R_NOM, KE_NOM, KT_NOM, L_NOM = ms.R, ms.Ke, ms.Kt, ms.L
+    SIG_I, SIG_W, SIG_V = ms.sig_i, ms.sig_w, ms.sig_v
+    KP, KI, V_SUPPLY = ms.kp, ms.ki, ms.v_supply
     N = int(round(sc.duration / H))
     t_end = np.arange(1, N + 1) * H          # time at the end of step n
     t_mid = (np.arange(N) + 0.5) * H
@@ -375,9 +506,9 @@ def simulate(sc: Scenario) -> dict:
     L0 = np.full(4, L_NOM)
     # thermal model C dT/dt = i^2 R - (T - Tamb)/Rth
     if sc.hot:
-        R_TH, C_TH = 21.0, 1.45     # poorly cooled: tau 30 s, ~+40 K at ~2 W on long climbs
+        R_TH, C_TH = ms.thermal_hot  # Table I 21, 1.45: poorly cooled: tau 30 s, ~+40 K at ~2 W
     else:
-        R_TH, C_TH = 8.0, 40.0      # tau 320 s, a few K over a run
+        R_TH, C_TH = ms.thermal      # Table I 8, 40: tau 320 s, a few K over a run
     T = np.full(4, T_AMB)
 
     # fault ratio of every wheel at every step (vectorised), Model B mask
@@ -407,7 +538,7 @@ def simulate(sc: Scenario) -> dict:
         key = tuple(np.round(np.log(pv) / DISC_TOL).astype(int))
         m = cache.get(key)
         if m is None:
-            Ad, Bd = discretize(*Pn)
+            Ad, Bd = discretize(*Pn, ms=ms)
             m = np.hstack([Ad, Bd])
             cache[key] = m
         return m
@@ -485,6 +616,10 @@ def simulate(sc: Scenario) -> dict:
         "first_motion": first_motion, "v_ref": v_ref, "N": N,
         "i_rms": np.sqrt(np.mean(samp_i ** 2, axis=0)),
         "i_max": np.max(np.abs(samp_i), axis=0), "V_max": np.max(np.abs(samp_v), axis=0),
+        "w_max": np.max(np.abs(samp_w), axis=0),
+        # mean |current| while the rover moves (any wheel above 0.5 rad/s)
+        "i_mean_moving": (np.mean(np.abs(samp_i[np.max(np.abs(samp_w), axis=1) > 0.5]), axis=0)
+                          if len(moving) else np.zeros(4)),
     }
 
 
@@ -569,9 +704,9 @@ def scenarios() -> list[Scenario]:
     ]
 
 
-def generate(sc: Scenario, out: Path, ext: str, enc: Encoder) -> dict:
+def generate(sc: Scenario, out: Path, ext: str, enc: Encoder, ms: MotorSet = TABLE1) -> dict:
     t0 = time.perf_counter()
-    res = simulate(sc)
+    res = simulate(sc, ms)
     t1 = time.perf_counter()
     path = out / f"{sc.name}.{ext}"
     nfr = write_log(sc, res, path, enc, np.random.default_rng(sc.seed + 7919))
@@ -599,6 +734,10 @@ def generate(sc: Scenario, out: Path, ext: str, enc: Encoder) -> dict:
         "frames": nfr, "discretisations": res["n_disc"],
         "sim_s": round(t1 - t0, 2), "write_s": round(t2 - t1, 2), "note": sc.note,
     }
+    if ms is not TABLE1:  # (the Table I manifest stays as it was)
+        entry["motor_set"] = ms.name
+        entry["current_mean_A"] = [round(float(v), 3) for v in res["i_mean_moving"]]
+        entry["speed_max_rad_s"] = [round(float(v), 2) for v in res["w_max"]]
     return entry
 
 
@@ -617,11 +756,13 @@ def _get(rec, keys):
     return None, None
 
 
-def run_replay(path: Path) -> dict:
+def run_replay(path: Path, motor_file: Path | None = None) -> dict:
     alerts = Path(str(path) + ".alerts.jsonl")
     if alerts.exists():
         alerts.unlink()
     cmd = [sys.executable, "-m", "rover_hil", "replay", str(path), "--alerts", str(alerts), "--no-progress"]
+    if motor_file is not None:
+        cmd += ["--motor", str(motor_file)]
     t0 = time.perf_counter()
     p = subprocess.run(cmd, cwd=str(REPO), capture_output=True, text=True)
     wall = time.perf_counter() - t0
@@ -707,13 +848,28 @@ def score(entry: dict, rr: dict) -> dict:
     false_sus = sum(1 for a in shorts if a.get("wheel") not in twheels)
     false_conf = sum(1 for a in shorts if a.get("wheel") not in twheels and a.get("state") == "confirmed")
     other_kinds = sorted({str(a.get("kind")) for a in rr["alerts"] if a.get("kind") != "short_circuit"})
+    # These logs are genuine and complete: any telemetry_* alert on them is false.
+    integ = {}
+    for a in rr["alerts"]:
+        k = str(a.get("kind"))
+        if k.startswith("telemetry_"):
+            n, nc, wh = integ.get(k, (0, 0, set()))
+            integ[k] = (n + (a.get("state") == "suspected"), nc + (a.get("state") == "confirmed"),
+                        wh | {a.get("wheel")})
+    integ_note = ("false integrity alerts: " + ", ".join(
+        f"{k} {n} raised/{nc} confirmed on wheels {sorted(w for w in wh if w is not None)}"
+        for k, (n, nc, wh) in sorted(integ.items()))) if integ else ""
     rows = []
     if not truth:
-        ok = len(shorts) == 0 and rr["rc"] == 0
+        ok = len(shorts) == 0 and rr["rc"] == 0 and not integ
+        why = ([f"{len(shorts)} short alerts"] if shorts
+               else ([] if rr["rc"] == 0 else [f"rc={rr['rc']}"]))
+        if integ_note:
+            why.append(integ_note)
         rows.append({"truth": "healthy", "first": "-", "last": "-", "pattern": "-",
                      "false": f"{len(shorts)} alerts" if shorts else "0",
                      "verdict": "PASS" if ok else "FAIL",
-                     "why": "" if ok else (f"{len(shorts)} short alerts" if shorts else f"rc={rr['rc']}")})
+                     "why": "; ".join(why)})
         return {"rows": rows, "other_kinds": other_kinds}
     for f in truth:
         w = f["wheel"]
@@ -817,6 +973,8 @@ def score(entry: dict, rr: dict) -> dict:
             "false": f"{false_sus}/{false_conf}",
             "verdict": verdict, "why": "; ".join(why),
         })
+    if integ_note:  # noted on the scenario's first row; the short's verdict stands on its own
+        rows[0]["why"] = "; ".join(x for x in (rows[0]["why"], integ_note) if x)
     return {"rows": rows, "other_kinds": other_kinds}
 
 
@@ -845,7 +1003,13 @@ def main(argv=None) -> int:
     ap.add_argument("--check", action="store_true", help="replay each file through rover_hil and score")
     ap.add_argument("--no-generate", action="store_true", help="with --check: reuse existing files")
     ap.add_argument("--list", action="store_true")
+    ap.add_argument("--motor", default="table1", choices=sorted(MOTOR_SETS),
+                    help="built-in rover/motor set (default table1, the paper's motor); with "
+                         "--check any other is passed to the replay as DIR/motor_NAME.toml")
+    ap.add_argument("--motor-file-always", action="store_true",
+                    help="with --check: pass the motor file to the replay for table1 too")
     a = ap.parse_args(argv)
+    ms = MOTOR_SETS[a.motor]
     scs = scenarios()
     if a.list:
         for s in scs:
@@ -863,23 +1027,38 @@ def main(argv=None) -> int:
     if a.no_generate and man_path.exists():
         old = {e["name"]: e for e in json.loads(man_path.read_text())["scenarios"]}
         manifest = [old[s.name] for s in scs if s.name in old]
+        made = {e.get("motor_set", "table1") for e in manifest}
+        if made - {ms.name}:
+            print(f"{man_path} holds logs of motor set(s) {sorted(made)}, not {ms.name}",
+                  file=sys.stderr)
+            return 2
     else:
         tg = time.perf_counter()
         for sc in scs:
-            e = generate(sc, out, a.format, enc)
+            e = generate(sc, out, a.format, enc, ms)
             manifest.append(e)
             print(f"wrote {e['file']}: {e['frames']} frames, sim {e['sim_s']} s, write {e['write_s']} s, "
                   f"first motion {e['first_motion_s']:.3f} s, dT max {max(e['winding_rise_max_K']):.1f} K, "
-                  f"I max {max(e['current_max_A']):.2f} A, V max {max(e['voltage_max_V']):.2f} V", flush=True)
-        man_path.write_text(json.dumps({"generator": "tools/independent_sim.py", "epoch": EPOCH,
-                                        "scenarios": manifest}, indent=1))
+                  f"I max {max(e['current_max_A']):.2f} A, V max {max(e['voltage_max_V']):.2f} V"
+                  + (f", I mean moving {max(e['current_mean_A']):.2f} A, w max "
+                     f"{max(e['speed_max_rad_s']):.1f} rad/s" if ms is not TABLE1 else ""),
+                  flush=True)
+        head = {"generator": "tools/independent_sim.py", "epoch": EPOCH}
+        if ms is not TABLE1:
+            head["motor_set"] = {k: v for k, v in ms.__dict__.items()}
+        man_path.write_text(json.dumps({**head, "scenarios": manifest}, indent=1))
         print(f"generation {time.perf_counter() - tg:.1f} s; manifest {man_path}")
     if not a.check:
         return 0
+    motor_file = None
+    if ms is not TABLE1 or a.motor_file_always:
+        motor_file = out / f"motor_{ms.name}.toml"
+        motor_file.write_text(ms.motor_toml())
+        print(f"motor file {motor_file} passed to the replay (--motor)")
     results = []
     shown = False
     for e in manifest:
-        rr = run_replay(Path(e["file"]))
+        rr = run_replay(Path(e["file"]), motor_file)
         if not shown and rr["alerts"]:
             print("example alert record:", json.dumps(rr["alerts"][0]))
             shown = True
