@@ -38,6 +38,9 @@ from dataclasses import dataclass
 from ground_station.errors import ConfigError
 from protocols.domain import ShortModel
 from protocols.motor import TABLE_I, NominalMotor
+from protocols.telemetry import frozen_slot_setters
+
+_isfinite = math.isfinite  # a module name: MotorEstimator.update calls it 4 times a sample
 
 
 @dataclass(frozen=True)
@@ -119,6 +122,39 @@ class Assessment:
     decided: bool = True
 
 
+# A ParameterEstimate and an Assessment or two are made at every block of every wheel, and a
+# frozen dataclass's __init__ sets each field through object.__setattr__: built by their slot
+# setters instead, the very same objects (equal, the same repr and hash) in about a third of
+# the time (see protocols.telemetry.frozen_slot_setters).
+_new_object = object.__new__
+(_SET_EST_T, _SET_EST_R, _SET_EST_K, _SET_EST_SR, _SET_EST_SK, _SET_EST_CORR, _SET_EST_KNOWN,
+ _SET_EST_BLOCKS) = frozen_slot_setters(ParameterEstimate)
+(_SET_MODEL, _SET_RATIO, _SET_RATIO_SIGMA, _SET_Z_R, _SET_Z_K, _SET_AMBIENT, _SET_RELATIVE,
+ _SET_DECIDED) = frozen_slot_setters(Assessment)
+
+
+def _assessment(model: ShortModel | None, ratio: float | None, ratio_sigma: float | None,
+                z_resistance: float, z_emf: float, ambient_bound: bool, relative: bool = False,
+                decided: bool = True) -> Assessment:
+    """``Assessment(...)`` with the same arguments, built by its slot setters."""
+    a = _new_object(Assessment)
+    _SET_MODEL(a, model)
+    _SET_RATIO(a, ratio)
+    _SET_RATIO_SIGMA(a, ratio_sigma)
+    _SET_Z_R(a, z_resistance)
+    _SET_Z_K(a, z_emf)
+    _SET_AMBIENT(a, ambient_bound)
+    _SET_RELATIVE(a, relative)
+    _SET_DECIDED(a, decided)
+    return a
+
+
+def without_verdict(a: Assessment) -> Assessment:
+    """``a`` without its model, ratio and ratio sigma: what an estimate that supports no
+    verdict says (its z values and ambient bound kept)."""
+    return _assessment(None, None, None, a.z_resistance, a.z_emf, a.ambient_bound)
+
+
 class MotorEstimator:
     """Kalman filter over ``[R_ref, Ke]`` of one motor, fed one telemetry sample at a time."""
 
@@ -126,6 +162,9 @@ class MotorEstimator:
                  ) -> None:
         self.motor = motor
         self.config = config or EstimatorConfig()
+        # The per-sample test of a block's end, from the (frozen) config once.
+        self._block_end_s = self.config.block_s - 1e-9
+        self._block_min_samples = self.config.block_min_samples
         self.reset()
 
     def reset(self) -> None:
@@ -147,6 +186,9 @@ class MotorEstimator:
         #: Mean current (A) and speed (rad/s) of the latest complete block.
         self.block_current_a = 0.0
         self.block_speed_rad_s = 0.0
+        # :attr:`estimate`, made when first asked for after the state it reports last moved
+        # (at a block's end, a widen, a reset or a change of temperature knowledge).
+        self._estimate: ParameterEstimate | None = None
         self._clear_block()
 
     def _clear_block(self) -> None:
@@ -154,7 +196,9 @@ class MotorEstimator:
         self._t0 = 0.0
         self._si = self._sw = self._sv = 0.0
         self._di = self._dw = 0.0  # sums of squared first differences (sensor noise)
-        self._prev: tuple[float, float] | None = None
+        # The previous sample's current (None: none in this block) and speed.
+        self._prev_i: float | None = None
+        self._prev_w = 0.0
 
     def set_temperature(self, temperature_c: float | None) -> None:
         """The winding temperature (degC) from now on, or None when unknown."""
@@ -164,6 +208,7 @@ class MotorEstimator:
             # R_ref changes meaning: the resistance learnt so far is at another temperature.
             self._prr = self._cap_r
             self._prk = 0.0
+            self._estimate = None  # (the value itself is not in the estimate, only its presence)
         self._temperature_c = temperature_c
 
     def widen(self) -> None:
@@ -174,6 +219,7 @@ class MotorEstimator:
         off along the direction the drive does not excite.
         """
         self._prr, self._pkk, self._prk = self._cap_r, self._cap_k, 0.0
+        self._estimate = None
         self.blocks_since_widen = 0
         self._clear_block()
 
@@ -183,23 +229,27 @@ class MotorEstimator:
 
         ``noise_v`` is the parity's per-sample noise (e.g. the detector's online estimate).
         """
-        if not (math.isfinite(t_s) and math.isfinite(current_a) and math.isfinite(speed_rad_s)
-                and math.isfinite(voltage_v)):
+        if not (_isfinite(t_s) and _isfinite(current_a) and _isfinite(speed_rad_s)
+                and _isfinite(voltage_v)):
             return False
-        c = self.config
-        if self._n == 0:
+        n = self._n
+        if n == 0:
             self._t0 = t_s
-        self._n += 1
+        n += 1
+        self._n = n
         self._si += current_a
         self._sw += speed_rad_s
         self._sv += voltage_v
-        if self._prev is not None:
-            self._di += (current_a - self._prev[0]) ** 2
-            self._dw += (speed_rad_s - self._prev[1]) ** 2
-        self._prev = (current_a, speed_rad_s)
-        if t_s - self._t0 < c.block_s - 1e-9 or self._n < c.block_min_samples:
+        prev_i = self._prev_i
+        if prev_i is not None:
+            self._di += (current_a - prev_i) ** 2
+            self._dw += (speed_rad_s - self._prev_w) ** 2
+        self._prev_i = current_a
+        self._prev_w = speed_rad_s
+        if t_s - self._t0 < self._block_end_s or n < self._block_min_samples:
             return False
-        n = self._n
+        c = self.config
+        self._estimate = None  # the block's end moves the clock and the covariance at least
         i_m, w_m, v_m = self._si / n, self._sw / n, self._sv / n
         self.block_current_a = i_m
         self.block_speed_rad_s = w_m
@@ -279,14 +329,25 @@ class MotorEstimator:
 
     @property
     def estimate(self) -> ParameterEstimate:
+        """The current estimate (one object until the state it reports moves)."""
+        est = self._estimate
+        if est is not None:
+            return est
         sr = math.sqrt(max(self._prr, 0.0))
         sk = math.sqrt(max(self._pkk, 0.0))
         corr = self._prk / (sr * sk) if sr > 0 and sk > 0 else 0.0
-        return ParameterEstimate(
-            t_s=self._t_last if self._t_last is not None else math.nan,
-            resistance_ohm=self._r, emf_constant_v_s_rad=self._k,
-            resistance_sigma_ohm=sr, emf_sigma_v_s_rad=sk, correlation=corr,
-            temperature_known=self._temperature_c is not None, blocks=self._blocks)
+        # ParameterEstimate(t_s, resistance_ohm, emf_constant_v_s_rad, resistance_sigma_ohm,
+        # emf_sigma_v_s_rad, correlation, temperature_known, blocks), by its slot setters.
+        est = self._estimate = _new_object(ParameterEstimate)
+        _SET_EST_T(est, self._t_last if self._t_last is not None else math.nan)
+        _SET_EST_R(est, self._r)
+        _SET_EST_K(est, self._k)
+        _SET_EST_SR(est, sr)
+        _SET_EST_SK(est, sk)
+        _SET_EST_CORR(est, corr)
+        _SET_EST_KNOWN(est, self._temperature_c is not None)
+        _SET_EST_BLOCKS(est, self._blocks)
+        return est
 
 
 def assess(est: ParameterEstimate, motor: NominalMotor = TABLE_I,
@@ -314,7 +375,7 @@ def assess(est: ParameterEstimate, motor: NominalMotor = TABLE_I,
             or est.emf_constant_v_s_rad > k0 * (1.0 + tol) + decide_sigma * sk):
         # No short raises Ke, and no motor has R <= 0: the data do not fit eq. 2 with constant
         # parameters (a short that comes and goes, a sensor fault). No verdict from this.
-        return Assessment(None, None, None, 0.0, 0.0, not est.temperature_known)
+        return _assessment(None, None, None, 0.0, 0.0, not est.temperature_known)
     z_k = (k_lo - est.emf_constant_v_s_rad) / sk
     z_r = (r_lo - est.resistance_ohm) / sr
     ambient = not est.temperature_known
@@ -323,12 +384,13 @@ def assess(est: ParameterEstimate, motor: NominalMotor = TABLE_I,
         # d delta / d Ke = -1 / (2 sqrt(Ke Ke0)); the tolerance adds about tol / 2 in delta.
         s_d = math.hypot(sk / (2.0 * math.sqrt(max(est.emf_constant_v_s_rad * k0, 1e-12))),
                          0.5 * tol)
-        return Assessment(ShortModel.B, min(max(ratio, 0.0), max_ratio), s_d, z_r, z_k, False)
+        return _assessment(ShortModel.B, min(max(ratio, 0.0), max_ratio), s_d, z_r, z_k, False)
     if z_r >= decide_sigma and z_k <= -2.0:  # R below its band, Ke confidently in it
         ratio = 1.0 - est.resistance_ohm / r_ref
         s_d = math.hypot(sr / r_ref, tol)
-        return Assessment(ShortModel.A, min(max(ratio, 0.0), max_ratio), s_d, z_r, z_k, ambient)
-    return Assessment(None, None, None, z_r, z_k, ambient)
+        return _assessment(ShortModel.A, min(max(ratio, 0.0), max_ratio), s_d, z_r, z_k,
+                           ambient)
+    return _assessment(None, None, None, z_r, z_k, ambient)
 
 
 @dataclass(frozen=True)
@@ -539,13 +601,13 @@ class ResistanceDrift:
                 else:
                     scale = r_h * i
                 s_d = math.hypot(math.sqrt(max(var, 0.0)), slack) / scale
-                return Assessment(model, min(max(ratio, 0.0), max_ratio), s_d, z_ref, 0.0,
-                                  not est.temperature_known, relative=True, decided=decided)
+                return _assessment(model, min(max(ratio, 0.0), max_ratio), s_d, z_ref, 0.0,
+                                   not est.temperature_known, relative=True, decided=decided)
         spread = (1.0 - tol) / (1.0 + tol) * (1.0 - allowance)
         z_spread = (spread - q) / s_q if s_q > 0.0 else 0.0
         if z_spread >= decide_sigma:
             # Outside any healthy pair: delta against the others, up to their spread.
             s_d = math.hypot(s_q, math.sqrt(2.0) * tol, allowance)
-            return Assessment(ShortModel.A, min(max(1.0 - q, 0.0), max_ratio), s_d, z_spread,
-                              0.0, not est.temperature_known, relative=True)
+            return _assessment(ShortModel.A, min(max(1.0 - q, 0.0), max_ratio), s_d, z_spread,
+                               0.0, not est.temperature_known, relative=True)
         return None

@@ -53,8 +53,10 @@ from ground_station.estimator import (
     DriftConfig,
     EstimatorConfig,
     MotorEstimator,
+    ParameterEstimate,
     ResistanceDrift,
     assess,
+    without_verdict,
 )
 from ground_station.intermittent import IntermittencyTracker
 from ground_station.lifecycle import AlertLifecycle, AlertSequence, LifecycleConfig, Phase
@@ -65,6 +67,17 @@ if TYPE_CHECKING:
 from protocols.domain import ShortModel
 
 WHEELS = (1, 2, 3, 4)
+
+# Module names for the hot path: ``WheelStatus.FAULT`` and the like are lookups through the
+# enum's metaclass each time, and ``math.exp`` one attribute more.
+_FAULT = WheelStatus.FAULT
+_MODEL_A = ShortModel.A
+_MODEL_B = ShortModel.B
+_IDLE = Phase.IDLE
+_SUSPECTED = Phase.SUSPECTED
+_NEVER = -math.inf
+_exp = math.exp
+_isfinite = math.isfinite
 
 
 def _lost_lifecycle() -> LifecycleConfig:
@@ -243,6 +256,7 @@ class _Rate:
         self.t_s = -math.inf
 
     def advance(self, t_s: float) -> None:
+        # (Inlined, the same arithmetic, in RoverFdi.on_sample and RoverFdi._corrupt_update.)
         if self.t_s == -math.inf:
             self.t_s = t_s
         elif t_s > self.t_s:
@@ -288,7 +302,9 @@ class _Wheel:
         self.last_nominal: Assessment | None = None
         self.changed = False
         self.tracker = IntermittencyTracker()
-        self.votes: dict[ShortModel, int] = {ShortModel.A: 0, ShortModel.B: 0}
+        # How often a decisive sample of the open episode named Model A, and Model B.
+        self.votes_a = 0
+        self.votes_b = 0
         self.pattern: str | None = None
         self.duty: float | None = None
         self.ratio_sigma: float | None = None
@@ -330,12 +346,31 @@ class RoverFdi:
         self._conflict = {w: AlertLifecycle(rover_id, w, AlertKind.TELEMETRY_CONFLICT,
                                             _conflict_lifecycle(), self.sequence)
                           for w in WHEELS}
+        # Settings the per-sample paths read, taken once from the (frozen) config.
+        cfg = self.config
+        self._max_late_s = cfg.max_late_s
+        self._lost_after_s = cfg.lost_after_s
+        self._nominal_hold_blocks = cfg.nominal_hold_blocks
+        self._intermittent_hold_s = cfg.intermittent_hold_s
+        self._corrupt_rate_hz = cfg.corrupt_rate_hz
+        self._corrupt_fraction = cfg.corrupt_fraction
+        self._max_ratio = cfg.detector.max_ratio
+        self._model_margin = cfg.detector.model_margin
+        self._odds_cap = cfg.electrical_odds_cap
+        # The torque balance's looks, in seconds after the change point (see _model_choice).
+        looks: tuple[float, ...] = (cfg.torque_after_s, cfg.torque_final_s)
+        if cfg.torque_late_s > cfg.torque_final_s:
+            looks += (cfg.torque_late_s,)
+        self._torque_looks_s = looks
+        # A peer's resistance estimate counts only with a 1-sigma below this (ohm).
+        motor = cfg.detector.motor
+        self._peer_sigma_max_ohm = motor.tolerance_rel * motor.resistance_ohm
 
     def _wheel(self, wheel: int) -> _Wheel:
         try:
             return self._wheels[wheel]
         except (KeyError, TypeError):
-            raise WheelError(f"wheel must be one of 1, 2, 3, 4, got {wheel!r}") from None
+            raise _wheel_error(wheel) from None
 
     def _clock(self, t_s: float) -> None:
         if self._t is None or t_s > self._t:
@@ -345,32 +380,54 @@ class RoverFdi:
         self, t_s: float, wheel: int, current_a: float, speed_rad_s: float, voltage_v: float
     ) -> list[AlertRecord]:
         """One accepted telemetry frame of ``wheel``; returns the alert transitions it caused."""
-        ws = self._wheel(wheel)
-        if not math.isfinite(t_s):
+        try:
+            ws = self._wheels[wheel]  # (self._wheel, inlined)
+        except (KeyError, TypeError):
+            raise _wheel_error(wheel) from None
+        if not _isfinite(t_s):
             return []
         out: list[AlertRecord] = []
-        if ws.t_last is not None and t_s < ws.t_last - self.config.max_late_s:
+        t_last = ws.t_last
+        if t_last is not None and t_s < t_last - self._max_late_s:
             ws.stale += 1
             return out
-        self._clock(t_s)
+        if self._t is None or t_s > self._t:  # (self._clock, inlined)
+            self._t = t_s
         ws.frames += 1
-        ws.rate.advance(t_s)
-        ws.rate.good += 1.0
+        # ws.rate.advance(t_s), inlined (the same arithmetic), and one good frame more.
+        rate = ws.rate
+        rate_t_s = rate.t_s
+        if rate_t_s == _NEVER:
+            rate.t_s = t_s
+        elif t_s > rate_t_s:
+            decay = _exp(-(t_s - rate_t_s) / rate.tau_s)
+            rate.good *= decay
+            rate.bad *= decay
+            rate.t_s = t_s
+        rate.good += 1.0
         if ws.silent:
             # Resumed after a loss: the tests restart, no stale state carries over.
             ws.silent = False
             ws.detector.note_gap()
-        rec = ws.lost.update(t_s, False)
-        if rec is not None:
-            out.append(rec)
+        lost = ws.lost
+        if lost.quiet:
+            # Nothing open and the bucket full (most samples): ws.lost.update(t_s, False)
+            # would only move its clock (see AlertLifecycle.quiet).
+            if not t_s < lost.clock_s:
+                lost.clock_s = t_s
+        else:
+            rec = lost.update(t_s, False)
+            if rec is not None:
+                out.append(rec)
         verdict = ws.detector.update(t_s, current_a, speed_rad_s, voltage_v)
         ws.recent.append((t_s, current_a, speed_rad_s))
-        ws.t_last = t_s if ws.t_last is None or t_s > ws.t_last else ws.t_last
+        if t_last is None or t_s > t_last:
+            ws.t_last = t_s
         ws.values = (current_a, speed_rad_s, voltage_v)
         # Against the nominal motor: the parameter estimate, judged at every block. An abrupt
         # change seen by the sequential test makes the estimator forget its certainty, so it
         # re-learns the changed motor instead of smearing the step over the wrong parameter.
-        change = verdict.status is WheelStatus.FAULT
+        change = verdict.status is _FAULT
         if change and not ws.changed:
             # How far R had already fallen against the other wheels: the change test's
             # baseline may have followed that much of a short that grew into it.
@@ -388,14 +445,45 @@ class RoverFdi:
         if ws.estimator.update(t_s, current_a, speed_rad_s, voltage_v, verdict.noise_fast_v):
             ws.assessment = self._assess(ws, t_s)
             ws.nominal_run = ws.nominal_run + 1 if ws.assessment.model is not None else 0
-        nominal = (ws.assessment if ws.nominal_run >= self.config.nominal_hold_blocks
-                   else None)
+        nominal = ws.assessment if ws.nominal_run >= self._nominal_hold_blocks else None
+        short = ws.short
+        if nominal is None and not change and verdict.model is None and short.quiet:
+            # A healthy wheel with no short open (most samples): exactly what the judgement
+            # below concludes then, without its steps. No model from the detector (so
+            # _model_choice has nothing to weigh and leaves the torque balance alone), none
+            # from the estimate, no episode for _pattern, and an inactive update of the
+            # quiet short-circuit lifecycle only moves its clock.
+            ws.last_nominal = None
+            ws.model = None
+            ws.ratio = verdict.ratio
+            ws.ratio_sigma = None
+            ws.pattern = ws.duty = None
+            tracker = ws.tracker
+            if tracker.samples and t_s - tracker.last_on_t_s > self._intermittent_hold_s:
+                tracker.reset()  # (as _pattern does between episodes)
+                ws.votes_a = ws.votes_b = 0
+            if not t_s < short.clock_s:
+                short.clock_s = t_s
+            return out
+        rec = self._judge_short(ws, verdict, t_s, current_a, speed_rad_s, change, nominal)
+        if rec is not None:
+            out.append(rec)
+        return out
+
+    def _judge_short(
+        self, ws: _Wheel, verdict: WheelVerdict, t_s: float, current_a: float,
+        speed_rad_s: float, change: bool, nominal: Assessment | None,
+    ) -> AlertRecord | None:
+        """The rest of :meth:`on_sample` for a wheel with something to judge: the model and
+        ratio from the change test, the estimate and the episode's pattern, and the
+        short-circuit lifecycle's update."""
+        short = ws.short
         if nominal is not None:
             ws.last_nominal = nominal
-        elif ws.short.state is None:
+        elif short.phase is _IDLE:
             ws.last_nominal = None
         model, ratio, log_odds, ready = self._model_choice(ws, verdict, t_s)
-        if change and model is ShortModel.A and ratio is not None:
+        if change and model is _MODEL_A and ratio is not None:
             # The change fit's delta is relative to the baseline at the change point.
             ratio = 1.0 - (1.0 - ws.drift_before_change) * (1.0 - ratio)
         building = ws.assessment
@@ -441,25 +529,28 @@ class RoverFdi:
         ws.pattern, ws.duty = pattern, duty
         # An intermittent short stays open through its off times (while it keeps making
         # contact), instead of clearing and re-raising with every cycle.
-        held_open = (pattern == "intermittent" and ws.short.state is not None
-                     and t_s - ws.tracker.last_on_t_s <= self.config.intermittent_hold_s)
+        held_open = (pattern == "intermittent" and short.phase is not _IDLE
+                     and t_s - ws.tracker.last_on_t_s <= self._intermittent_hold_s)
+        active = change or nominal is not None or held_open
+        if not active and short.quiet:
+            # An inactive update of a quiet lifecycle only moves its clock (no detail to make).
+            if not t_s < short.clock_s:
+                short.clock_s = t_s
+            return None
         # A suspicion names the model and ratio only once the choice is decisive: the first
         # guess right after onset is often the wrong model (both explain a mean shift).
-        named = ready or ws.short.state is AlertState.SUSPECTED
-        rec = ws.short.update(
+        named = ready or short.phase is _SUSPECTED
+        return short.update(
             t_s,
-            change or nominal is not None or held_open,
+            active,
             ready=ready,
-            model=None if model is None or not named else model.value,
+            model=None if model is None or not named else model._value_,
             ratio=ratio if named else None,
             detail=lambda: _short_detail(verdict, log_odds, ws.torque_llr, nominal,
                                          ws.estimator, pattern, duty),
             pattern=pattern if named else None,
             duty=duty if named else None,
         )
-        if rec is not None:
-            out.append(rec)
-        return out
 
     def _pattern(
         self, ws: _Wheel, verdict: WheelVerdict, t_s: float, current_a: float,
@@ -470,30 +561,34 @@ class RoverFdi:
         against the frozen baseline; an intermittent short is sized on its shorted samples,
         and its model is the one its contacts chose most often (each contact is its own
         change, and one contact alone may not decide)."""
-        if ws.short.state is None and not change:
+        tracker = ws.tracker
+        if ws.short.phase is _IDLE and not change:
             # Between contacts the record is kept a while: a short contact may relax its
             # suspicion before the next one comes.
-            if ws.tracker.samples and (
-                    t_s - ws.tracker.last_on_t_s > self.config.intermittent_hold_s):
-                ws.tracker.reset()
-                ws.votes = {ShortModel.A: 0, ShortModel.B: 0}
+            if tracker.samples and t_s - tracker.last_on_t_s > self._intermittent_hold_s:
+                tracker.reset()
+                ws.votes_a = ws.votes_b = 0
             return model, ratio, ready, None, None
-        ws.tracker.update(t_s, verdict.residual_v, verdict.residual_sigma_v, current_a,
-                          speed_rad_s, verdict.resistance_ohm, verdict.emf_constant_v_s_rad)
+        tracker.update(t_s, verdict.residual_v, verdict.residual_sigma_v, current_a,
+                       speed_rad_s, verdict.resistance_ohm, verdict.emf_constant_v_s_rad)
         if model is not None and ready:
-            ws.votes[model] += 1
-        if not ws.tracker.intermittent:
+            if model is _MODEL_A:
+                ws.votes_a += 1
+            else:
+                ws.votes_b += 1
+        if not tracker.intermittent:
             return model, ratio, ready, "steady", None
-        voted = ws.tracker.choose(self.config.detector.max_ratio, self.config.detector.model_margin)
-        if voted is None and any(ws.votes.values()):
-            voted = max(ws.votes, key=lambda m: ws.votes[m])
+        voted = tracker.choose(self._max_ratio, self._model_margin)
+        if voted is None and (ws.votes_a or ws.votes_b):
+            # The model named most often, A on a tie.
+            voted = _MODEL_A if ws.votes_a >= ws.votes_b else _MODEL_B
         voted = voted or model
         if voted is None:
-            return model, ratio, ready, "intermittent", ws.tracker.duty
-        on_ratio = ws.tracker.ratio(voted)
+            return model, ratio, ready, "intermittent", tracker.duty
+        on_ratio = tracker.ratio(voted)
         if on_ratio is not None:
-            ratio = min(max(on_ratio, 0.0), self.config.detector.max_ratio)
-        return voted, ratio, True, "intermittent", ws.tracker.duty
+            ratio = min(max(on_ratio, 0.0), self._max_ratio)
+        return voted, ratio, True, "intermittent", tracker.duty
 
     def _assess(self, ws: _Wheel, t_s: float) -> Assessment:
         """The wheel's estimate against the nominal band, else against its own start
@@ -508,13 +603,11 @@ class RoverFdi:
         if ws.nominal_run >= cfg.nominal_hold_blocks:
             sigma *= 0.5
         verdict = assess(est, cfg.detector.motor, sigma, cfg.detector.max_ratio, peer)
-        no_verdict = Assessment(None, None, None, verdict.z_resistance, verdict.z_emf,
-                               verdict.ambient_bound)
         if ws.estimator.blocks_since_widen < cfg.settle_blocks or (
-                verdict.model is ShortModel.A and ws.drift.emf_risen(est)):
+                verdict.model is _MODEL_A and ws.drift.emf_risen(est)):
             # Re-learning after a change (a handful of blocks fit many motors), or an
             # estimate no short explains: no verdict from it yet.
-            return no_verdict
+            return without_verdict(verdict)
         k_ref = ws.drift.emf_reference
         # A Ke below the band is Model B, unless this wheel's own Ke was inside the band when
         # its reference was learnt and has fallen from there by less than the tolerance: then
@@ -522,12 +615,13 @@ class RoverFdi:
         # its tolerance whose R falls, Model A, reads a little of that fall as Ke along the
         # direction the drive does not excite, and crossed the band's edge as a small Model B.)
         motor = cfg.detector.motor
-        edge = (verdict.model is ShortModel.B and k_ref is not None
+        edge = (verdict.model is _MODEL_B and k_ref is not None
                 and k_ref >= motor.emf_band_v_s_rad()[0]
                 and est.emf_constant_v_s_rad > k_ref * (1.0 - motor.tolerance_rel))
         if verdict.model is not None and not edge:
             return verdict  # a verdict already
-        peak_i2 = max(o.drift.peak_i2 for o in self._wheels.values())
+        w1, w2, w3, w4 = self._wheels.values()
+        peak_i2 = max(w1.drift.peak_i2, w2.drift.peak_i2, w3.drift.peak_i2, w4.drift.peak_i2)
         allowance = ws.drift.heat_allowance(peak_i2, est.temperature_known)
         prior = ws.assessment
         standing = (prior.model if prior is not None and prior.relative and prior.decided
@@ -538,19 +632,21 @@ class RoverFdi:
                                  standing)
         if drifted is None or ws.drift.emf_risen(est):
             if edge:  # the comparison with the wheel's start is not decided yet: wait for it
-                return no_verdict
+                return without_verdict(verdict)
             return verdict
         return drifted
 
     def _peer_resistance(self, ws: _Wheel) -> tuple[float | None, float]:
         """Median resistance estimate of the rover's other wheels that are judged healthy and
         well estimated (they share the ambient) and its 1-sigma, or None with fewer than two."""
-        tol = self.config.detector.motor.tolerance_rel * self.config.detector.motor.resistance_ohm
-        peers = sorted(
-            (o.estimator.estimate for o in self._wheels.values()
-             if o is not ws and o.assessment is not None and o.assessment.model is None
-             and o.estimator.estimate.resistance_sigma_ohm < tol),
-            key=lambda e: e.resistance_ohm)
+        tol = self._peer_sigma_max_ohm
+        peers = []
+        for o in self._wheels.values():
+            if o is not ws and o.assessment is not None and o.assessment.model is None:
+                e = o.estimator.estimate
+                if e.resistance_sigma_ohm < tol:
+                    peers.append(e)
+        peers.sort(key=_resistance_of)
         n = len(peers)
         if n < 2:
             return None, 0.0
@@ -565,17 +661,16 @@ class RoverFdi:
         self, ws: _Wheel, verdict: WheelVerdict, t_s: float
     ) -> tuple[ShortModel | None, float | None, float, bool]:
         """Electrical log-odds of the wheel's detector, plus the rover torque balance."""
-        margin = self.config.detector.model_margin
+        margin = self._model_margin
         # The electrical evidence separates the models by how I varies against w since the
         # change; a short whose shape the fits do not have (a ramp that stops) piles up
         # misfit into thousands of nats for either side. It counts for at most
         # electrical_odds_cap, so the torque balance, which sees Kt directly, can outvote it.
-        cap = self.config.electrical_odds_cap
+        cap = self._odds_cap
         log_odds = min(max(verdict.model_log_odds, -cap), cap)
         change = verdict.change_t_s
         if verdict.model is None or change is None or not self.config.use_torque_balance:
             return verdict.model, verdict.ratio, log_odds, abs(log_odds) >= margin
-        cfg = self.config
         if ws.torque_change != change:
             ws.torque_change = change
             ws.torque_llr = None
@@ -584,9 +679,7 @@ class RoverFdi:
         # The balance is read early (torque_after_s), once more with the longer window
         # (torque_final_s), and a last time at torque_late_s for a short that ramps up; the
         # early look decides only where it is decisive on its own.
-        looks: tuple[float, ...] = (cfg.torque_after_s, cfg.torque_final_s)
-        if cfg.torque_late_s > cfg.torque_final_s:
-            looks += (cfg.torque_late_s,)
+        looks = self._torque_looks_s
         if ws.torque_looks < len(looks) and t_s >= change + looks[ws.torque_looks]:
             ws.torque_looks += 1
             ws.torque_tried = True
@@ -594,9 +687,9 @@ class RoverFdi:
         if ws.torque_llr is not None:
             log_odds -= ws.torque_llr
         if log_odds >= 0.0:
-            model, ratio = ShortModel.A, verdict.ratio_a
+            model, ratio = _MODEL_A, verdict.ratio_a
         else:
-            model, ratio = ShortModel.B, verdict.ratio_b
+            model, ratio = _MODEL_B, verdict.ratio_b
         return model, ratio, log_odds, ws.torque_tried and abs(log_odds) >= margin
 
     def _torque_balance(self, faulty: _Wheel, verdict: WheelVerdict, t_s: float) -> float | None:
@@ -674,14 +767,20 @@ class RoverFdi:
         out: list[AlertRecord] = []
         for ws in self._wheels.values():
             if ws.t_last is not None:
-                silent = t_s - ws.t_last > self.config.lost_after_s
-                if silent:
-                    ws.silent = True
-                rec = ws.lost.update(
-                    t_s, silent, detail=f"no frame for {t_s - ws.t_last:.2f} s" if silent else ""
-                )
-                if rec is not None:
-                    out.append(rec)
+                silent = t_s - ws.t_last > self._lost_after_s
+                lost = ws.lost
+                if not silent and lost.quiet:
+                    # Heard, nothing open (most ticks): the update would only move the clock.
+                    if not t_s < lost.clock_s:
+                        lost.clock_s = t_s
+                else:
+                    if silent:
+                        ws.silent = True
+                    rec = lost.update(
+                        t_s, silent,
+                        detail=f"no frame for {t_s - ws.t_last:.2f} s" if silent else "")
+                    if rec is not None:
+                        out.append(rec)
             rec = self._corrupt_update(ws.rate, ws.corrupt, t_s)
             if rec is not None:
                 out.append(rec)
@@ -707,9 +806,12 @@ class RoverFdi:
 
     def on_integrity(self, t_s: float, wheel: int, ok: bool, reason: str = "") -> list[AlertRecord]:
         """The stream verdict of a frame of ``wheel`` at ``t_s`` (see the module docstring)."""
-        ws = self._wheel(wheel)
+        try:
+            ws = self._wheels[wheel]  # (self._wheel, inlined: a call for every wheel frame)
+        except (KeyError, TypeError):
+            raise _wheel_error(wheel) from None
         life = self._conflict[wheel]
-        if ok and life.phase is Phase.IDLE and not ws.held:
+        if ok and life.phase is _IDLE and not ws.held:
             return []
         if not math.isfinite(t_s):
             return []
@@ -769,12 +871,28 @@ class RoverFdi:
         return self._wheel(wheel).temperature_c
 
     def _corrupt_update(self, rate: _Rate, life: AlertLifecycle, t_s: float) -> AlertRecord | None:
-        if rate.t_s == -math.inf:
+        rate_t_s = rate.t_s
+        if rate_t_s == _NEVER:
             return None
-        rate.advance(t_s)
-        active = rate.active(self.config.corrupt_rate_hz, self.config.corrupt_fraction)
-        detail = f"{rate.bad / rate.tau_s:.1f} corrupt frames/s" if active else ""
-        return life.update(t_s, active, detail=detail)
+        # rate.advance(t_s) and rate.active(...), inlined (the same arithmetic): five calls at
+        # every tick.
+        if t_s > rate_t_s:
+            decay = _exp(-(t_s - rate_t_s) / rate.tau_s)
+            rate.good *= decay
+            rate.bad *= decay
+            rate.t_s = t_s
+        bad = rate.bad
+        total = rate.good + bad
+        active = (bad / rate.tau_s >= self._corrupt_rate_hz and total > 0
+                  and bad / total >= self._corrupt_fraction)
+        if not active:
+            if life.quiet:
+                # Nothing open (most ticks): the update would only move the clock.
+                if not t_s < life.clock_s:
+                    life.clock_s = t_s
+                return None
+            return life.update(t_s, False, detail="")
+        return life.update(t_s, True, detail=f"{bad / rate.tau_s:.1f} corrupt frames/s")
 
     def snapshot(self) -> RoverSnapshot:
         """A frozen view of every wheel (latest values, residual, statistic, alert states)."""
@@ -812,6 +930,14 @@ class RoverFdi:
                 )
             )
         return RoverSnapshot(self.rover_id, self._t, tuple(wheels), self._rover_corrupt.state)
+
+
+def _wheel_error(wheel: object) -> WheelError:
+    return WheelError(f"wheel must be one of 1, 2, 3, 4, got {wheel!r}")
+
+
+def _resistance_of(estimate: ParameterEstimate) -> float:
+    return estimate.resistance_ohm
 
 
 def _short_detail(v: WheelVerdict, log_odds: float, torque_llr: float | None,

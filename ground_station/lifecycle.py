@@ -132,10 +132,16 @@ class AlertLifecycle:
         self.phase = Phase.IDLE
         self._active: bool | None = None
         self._since = -math.inf  # start of the current run of equal activity
-        self._t_last = -math.inf
+        #: The channel's clock: the latest ``t_s`` it was updated with (it never runs backwards).
+        self.clock_s = -math.inf
         self._tokens = float(self.config.burst)
         self._last_cleared = -math.inf
         self._last_record: AlertRecord | None = None
+        #: True while an inactive update could change nothing but :attr:`clock_s`: idle, the
+        #: input already inactive, the token bucket full. A caller on a hot path may then skip
+        #: ``update(t_s, False)`` and move the clock itself, exactly as update would:
+        #: ``if not t_s < life.clock_s: life.clock_s = t_s`` (set by :meth:`update` only).
+        self.quiet = False
 
     @property
     def state(self) -> AlertState | None:
@@ -203,7 +209,7 @@ class AlertLifecycle:
         made. A ``t_s`` earlier than the last one (a late frame) counts
         as the last one: the lifecycle's clock never runs backwards.
         """
-        t_last = self._t_last
+        t_last = self.clock_s
         if t_s < t_last:
             t_s = t_last
         c = self.config
@@ -213,9 +219,10 @@ class AlertLifecycle:
             burst = float(c.burst)
             tokens = self._tokens + (t_s - t_last) / c.refill_s
             self._tokens = tokens if tokens < burst else burst
-        self._t_last = t_s
+        self.clock_s = t_s
         if not active and self._active is False and self.phase is _IDLE:
-            # Idle and quiet (most calls): nothing can happen but the clock and the tokens.
+            # Idle and inactive: nothing can happen but the clock and the tokens.
+            self.quiet = self._tokens == c.burst
             return None
         if active is not self._active:
             self._active = active
@@ -224,6 +231,8 @@ class AlertLifecycle:
             ratio = None
         event = self._event(t_s, active, ready, model, ratio, pattern)
         if event is None:
+            self.quiet = (self._active is False and self.phase is _IDLE
+                          and self._tokens == c.burst)
             return None
         phase, state = TRANSITIONS[(self.phase, event)]
         self.phase = phase
@@ -246,4 +255,5 @@ class AlertLifecycle:
             duty=duty if state is not AlertState.CLEARED else None,
         )
         self._last_record = record
+        self.quiet = self._active is False and phase is _IDLE and self._tokens == c.burst
         return record
