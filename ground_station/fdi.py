@@ -61,6 +61,7 @@ from ground_station.estimator import (
 from ground_station.intermittent import IntermittencyTracker
 from ground_station.lifecycle import AlertLifecycle, AlertSequence, LifecycleConfig, Phase
 from protocols.alerts import AlertKind, AlertRecord, AlertState
+from protocols.motor import TABLE_I
 
 if TYPE_CHECKING:
     from ground_station.detector_bank import DetectorBank
@@ -139,7 +140,10 @@ class FdiConfig:
     #: Rover torque balance for the model choice (see :meth:`RoverFdi._torque_balance`): used
     #: ``torque_after_s`` after the change point, comparing ``torque_before_s`` before it with
     #: the time from ``torque_skip_s`` after it; ``torque_sigma_nm`` is the spread of the
-    #: rover's total apparent-load change without a fault (terrain), N m.
+    #: rover's total apparent-load change without a fault (terrain), N m, for the Table I motor
+    #: (rated torque 0.35 N m/A x 1.6 A); a rover with another motor is a rover of another size,
+    #: and the spread is scaled by its motor's rated torque (a 24 V, 0.9 N m/A, 5 A rover saw
+    #: load changes of 0.1-0.7 N m across turns, 60 sigma of the Table I figure).
     use_torque_balance: bool = True
     torque_after_s: float = 0.25
     torque_final_s: float = 0.8
@@ -746,7 +750,10 @@ class RoverFdi:
         # torque_skip_s after the change); a shorter window averages less terrain.
         window = max(t_s - change - cfg.torque_skip_s, 0.05)
         reference = max(cfg.torque_final_s - cfg.torque_skip_s, 0.05)
-        sigma2 = cfg.torque_sigma_nm * cfg.torque_sigma_nm * max(reference / window, 1.0)
+        sigma_nm = cfg.torque_sigma_nm * (
+            (m.torque_constant_nm_a * m.rated_current_a)
+            / (TABLE_I.torque_constant_nm_a * TABLE_I.rated_current_a))
+        sigma2 = sigma_nm * sigma_nm * max(reference / window, 1.0)
         return (total * mu_b - 0.5 * mu_b * mu_b) / sigma2
 
     def on_temperature(self, t_s: float, wheel: int, temperature_c: float) -> list[AlertRecord]:

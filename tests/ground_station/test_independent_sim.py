@@ -68,3 +68,25 @@ def test_a_fast_growing_model_a_short_ends_at_its_true_size(tmp_path: Path) -> N
     for r in late:
         assert r.model == "A"
         assert r.ratio is not None and abs(r.ratio - fault.delta_at(r.t - epoch)) <= 0.05
+
+
+def test_a_24_v_rover_is_judged_against_its_own_motor(tmp_path: Path) -> None:
+    # The simulator's large rover (24 V, R 0.8 ohm, Ke 0.9 V s/rad, 40 kg) with its motor
+    # file: its genuine frames (13-18 V) are not withheld as corrupt, and a Model B short
+    # growing to 30 % over 40 s is first confirmed as B. Its torque balance sees load changes
+    # of 0.1-0.7 N m across turns: judged with Table I's 0.008 N m spread it said A, -125 nats.
+    from ground_station.motor_file import fdi_config
+
+    sim = _tool()
+    large = sim.MOTOR_SETS["large"]
+    scenario = next(s for s in sim.scenarios() if s.name == "growing_B30_40s")
+    entry = sim.generate(scenario, tmp_path, "blf", sim.Encoder(), large)
+    motor = tmp_path / "large.toml"
+    motor.write_text(large.motor_toml())
+    result = replay(Path(entry["file"]), config=fdi_config(motor))
+    kinds = {r.kind for r in result.alerts}
+    assert kinds == {AlertKind.SHORT_CIRCUIT}, kinds
+    shorts = [r for r in result.alerts if r.kind is AlertKind.SHORT_CIRCUIT]
+    assert {r.wheel for r in shorts} == {1}
+    confirmed = [r for r in shorts if r.state is AlertState.CONFIRMED]
+    assert confirmed and confirmed[0].model == "B"
