@@ -52,7 +52,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NoReturn
+from typing import Any, NoReturn
 
 import numpy as np
 import numpy.typing as npt
@@ -66,6 +66,18 @@ from protocols.telemetry import frozen_slot_setters
 
 FloatArray = npt.NDArray[np.float64]
 Int8Array = npt.NDArray[np.int8]
+
+
+def _njit(fn: Any) -> Any:
+    """``numba.njit(cache=True)``: compiled once per install and loaded from numba's on-disk
+    cache after that (beside this module, else the user's cache directory). Where neither is
+    writable numba refuses to cache at all; the kernel is then compiled in every process (about
+    5 s) instead of failing the import."""
+    try:
+        return njit(cache=True)(fn)
+    except RuntimeError:
+        return njit(fn)
+
 
 # -- the parameter vector (P_*) -------------------------------------------------------------
 #: nominal motor resistance (ohm) and back-EMF constant (V s/rad): the baseline's start
@@ -277,19 +289,19 @@ def params_of(config: DetectorConfig) -> FloatArray:
 # Each function takes one channel's row ``s = state[ch]`` (and ``hb = hist[ch]``); comments
 # name the WheelDetector / ChangeFit code each part transliterates.
 
-@njit(cache=True)
+@_njit
 def _clip(x: float, lim: float) -> float:
     """``x if -lim < x < lim else (lim if x > 0 else -lim)``."""
     return x if -lim < x < lim else (lim if x > 0 else -lim)
 
 
-@njit(cache=True)
+@_njit
 def _clamp(d: float, d_max: float) -> float:
     """ChangeFit._clamp: ``d`` into ``[0, d_max]`` (NaN passes)."""
     return 0.0 if d < 0.0 else (d_max if d > d_max else d)
 
 
-@njit(cache=True)
+@_njit
 def _fit_clear(s: FloatArray) -> None:
     """ChangeFit.clear."""
     s[S_FIT_N] = 0.0
@@ -305,7 +317,7 @@ def _fit_clear(s: FloatArray) -> None:
     s[S_FIT_LOG_ODDS] = 0.0
 
 
-@njit(cache=True)
+@_njit
 def _restart_tests(s: FloatArray) -> None:
     """WheelDetector._restart_tests."""
     s[S_T_SIGNAL_S] = -np.inf
@@ -321,7 +333,7 @@ def _restart_tests(s: FloatArray) -> None:
     _fit_clear(s)
 
 
-@njit(cache=True)
+@_njit
 def _clear_block(s: FloatArray) -> None:
     """WheelDetector._clear_block."""
     s[S_BLOCK_N] = 0.0
@@ -331,7 +343,7 @@ def _clear_block(s: FloatArray) -> None:
     s[S_BLOCK_W_SUM_RAD_S] = 0.0
 
 
-@njit(cache=True)
+@_njit
 def _reset(p: FloatArray, s: FloatArray) -> None:
     """WheelDetector.reset: the next sample starts a new calibration."""
     s[S_THETA_R_OHM] = p[P_R0_OHM]
@@ -366,14 +378,14 @@ def _reset(p: FloatArray, s: FloatArray) -> None:
     _clear_block(s)
 
 
-@njit(cache=True)
+@_njit
 def _note_gap(s: FloatArray) -> None:
     """WheelDetector.note_gap."""
     _restart_tests(s)
     s[S_HAS_LAST_FRAME] = 0.0
 
 
-@njit(cache=True)
+@_njit
 def _fit_accumulate(s: FloatArray, tau: float, e: float, i_a: float, w: float) -> None:
     """ChangeFit.accumulate."""
     m = S_MOM
@@ -404,7 +416,7 @@ def _fit_accumulate(s: FloatArray, tau: float, e: float, i_a: float, w: float) -
     s[S_FIT_N] += 1.0
 
 
-@njit(cache=True)
+@_njit
 def _fit_place(s: FloatArray, hb: FloatArray, r_b: float, k_b: float, noise: float) -> None:
     """ChangeFit.place over the ring buffer (scan newest first, then sum oldest to newest)."""
     cap = hb.shape[0]
@@ -446,7 +458,7 @@ def _fit_place(s: FloatArray, hb: FloatArray, r_b: float, k_b: float, noise: flo
     s[S_FIT_PLACED] = 1.0
 
 
-@njit(cache=True)
+@_njit
 def _ramp_fit_a(m: FloatArray, r_b: float, sigma2: float,
                 occam: float) -> tuple[int, float, float, float]:
     """ChangeFit._ramp_fit_a: (code, log-evidence, d0, d1); code 0 fitted, 1 None (singular),
@@ -472,30 +484,30 @@ def _ramp_fit_a(m: FloatArray, r_b: float, sigma2: float,
 # ChangeFit._ramp_fit_b's moment(mm, n, j, d0, d1), one function per n: the sum of
 # delta^n tau^j x y with delta = d0 + d1 tau. math.pow as CPython's float ** int.
 
-@njit(cache=True)
+@_njit
 def _mom1(mm: FloatArray, j: int, d0: float, d1: float) -> float:
     return d0 * mm[j] + d1 * mm[j + 1]
 
 
-@njit(cache=True)
+@_njit
 def _mom2(mm: FloatArray, j: int, d0: float, d1: float) -> float:
     return d0 * d0 * mm[j] + 2.0 * d0 * d1 * mm[j + 1] + d1 * d1 * mm[j + 2]
 
 
-@njit(cache=True)
+@_njit
 def _mom3(mm: FloatArray, j: int, d0: float, d1: float) -> float:
     return (math.pow(d0, 3.0) * mm[j] + 3.0 * d0 * d0 * d1 * mm[j + 1]
             + 3.0 * d0 * d1 * d1 * mm[j + 2] + math.pow(d1, 3.0) * mm[j + 3])
 
 
-@njit(cache=True)
+@_njit
 def _mom4(mm: FloatArray, j: int, d0: float, d1: float) -> float:
     return (math.pow(d0, 4.0) * mm[j] + 4.0 * math.pow(d0, 3.0) * d1 * mm[j + 1]
             + 6.0 * d0 * d0 * d1 * d1 * mm[j + 2] + 4.0 * d0 * math.pow(d1, 3.0) * mm[j + 3]
             + math.pow(d1, 4.0) * mm[j + 4])
 
 
-@njit(cache=True)
+@_njit
 def _ramp_rss(m0: float, mb: FloatArray, d0: float, d1: float) -> float:
     """``rss(d0, d1)`` of ChangeFit._ramp_fit_b; ``mb`` = pe(2) ce(3) pp(3) pc(4) cc(5)."""
     return (m0 + 2.0 * _mom1(mb[0:2], 0, d0, d1) - 2.0 * _mom2(mb[2:5], 0, d0, d1)
@@ -503,7 +515,7 @@ def _ramp_rss(m0: float, mb: FloatArray, d0: float, d1: float) -> float:
             + _mom4(mb[12:17], 0, d0, d1))
 
 
-@njit(cache=True)
+@_njit
 def _ramp_normal(mb: FloatArray, d0: float,
                  d1: float) -> tuple[float, float, float, float, float]:
     """``normal(d0, d1)`` of ChangeFit._ramp_fit_b: (h00, h01, h11, g0, g1)."""
@@ -522,13 +534,13 @@ def _ramp_normal(mb: FloatArray, d0: float,
     return h0, h1, h2, g0, g1
 
 
-@njit(cache=True)
+@_njit
 def _pow_overflows(x: float) -> bool:
     """Whether CPython's ``x ** 3`` or ``x ** 4`` raises OverflowError (finite x, inf result)."""
     return math.isfinite(x) and math.isinf(math.pow(x, 4.0))
 
 
-@njit(cache=True)
+@_njit
 def _ramp_fit_b(m: FloatArray, r_b: float, k_b: float, d_start: float, sigma2: float,
                 occam: float) -> tuple[int, float, float, float]:
     """ChangeFit._ramp_fit_b: (code, log-evidence, d0, d1); code 0 fitted, 1 None (singular),
@@ -588,7 +600,7 @@ def _ramp_fit_b(m: FloatArray, r_b: float, k_b: float, d_start: float, sigma2: f
     return 0, ev, d0, d1
 
 
-@njit(cache=True)
+@_njit
 def _fit_classify(p: FloatArray, s: FloatArray, r_b: float, k_b: float,
                   t_signal: float) -> int:
     """ChangeFit.classify; returns OUTCOME_NEW or the outcome code of the original's error."""
@@ -672,7 +684,7 @@ def _fit_classify(p: FloatArray, s: FloatArray, r_b: float, k_b: float,
     return OUTCOME_NEW
 
 
-@njit(cache=True)
+@_njit
 def _learn_noise(p: FloatArray, s: FloatArray, e: float, e_c: float, dt: float, xpx: float,
                  noise: float, lim: float, frozen: bool, calibrating: bool) -> None:
     """WheelDetector._learn_noise."""
@@ -712,7 +724,7 @@ def _learn_noise(p: FloatArray, s: FloatArray, e: float, e_c: float, dt: float, 
             s[S_N_NOISE] += 1.0
 
 
-@njit(cache=True)
+@_njit
 def _learn_baseline(p: FloatArray, s: FloatArray, voltage_v: float, current_a: float,
                     speed_rad_s: float, r_b: float, k_b: float, noise: float) -> int:
     """WheelDetector._learn_baseline; returns OUTCOME_NEW or the original's error code."""
@@ -760,7 +772,7 @@ def _learn_baseline(p: FloatArray, s: FloatArray, voltage_v: float, current_a: f
     return OUTCOME_NEW
 
 
-@njit(cache=True)
+@_njit
 def _sample(p: FloatArray, s: FloatArray, hb: FloatArray, t_s: float, current_a: float,
             speed_rad_s: float, voltage_v: float) -> int:
     """WheelDetector.update on one channel's rows; returns an OUTCOME_* code."""
@@ -977,14 +989,14 @@ _RESET_SIG = "void(float64[::1], float64[:, ::1], int64, int64)"
 _GAP_SIG = "void(float64[:, ::1], int64)"
 
 
-@njit(cache=True)
+@_njit
 def _step_kernel(p: FloatArray, state: FloatArray, hist: FloatArray, ch: int, t_s: float,
                  current_a: float, speed_rad_s: float, voltage_v: float) -> int:
     """One sample of channel ``ch``; returns an OUTCOME_* code."""
     return _sample(p, state[ch], hist[ch], t_s, current_a, speed_rad_s, voltage_v)
 
 
-@njit(cache=True)
+@_njit
 def _run_kernel(p: FloatArray, state: FloatArray, hist: FloatArray, op: Int8Array,
                 chan: npt.NDArray[np.int64], t_s: FloatArray, current_a: FloatArray,
                 speed_rad_s: FloatArray, voltage_v: FloatArray, out: FloatArray,
@@ -1007,14 +1019,14 @@ def _run_kernel(p: FloatArray, state: FloatArray, hist: FloatArray, op: Int8Arra
             out[f, k] = s[S_VERDICT + f]
 
 
-@njit(cache=True)
+@_njit
 def _reset_kernel(p: FloatArray, state: FloatArray, lo: int, hi: int) -> None:
     """Reset channels ``lo`` to ``hi - 1``."""
     for ch in range(lo, hi):
         _reset(p, state[ch])
 
 
-@njit(cache=True)
+@_njit
 def _gap_kernel(state: FloatArray, ch: int) -> None:
     """note_gap of channel ``ch``."""
     _note_gap(state[ch])

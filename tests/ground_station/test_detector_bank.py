@@ -599,3 +599,13 @@ def test_verdicts_built_by_slot_setters_equal_constructed_ones(
         seen_model |= v.model is not None
         seen_none |= v.model is None
     assert seen_model and seen_none
+
+
+def test_the_kernel_compiles_where_numba_cannot_cache() -> None:
+    # numba refuses cache=True where it finds no writable place (here: source with no file);
+    # the module's decorator then compiles without the cache instead of failing the import.
+    scope: dict[str, Any] = {}
+    exec("def twice(x):\n    return 2.0 * x\n", scope)  # noqa: S102
+    compiled = db._njit(scope["twice"])
+    assert compiled(1.5) == 3.0
+    assert compiled.signatures  # really compiled, not the Python function
