@@ -29,6 +29,7 @@ from ground_station.pipeline import MonitorPipeline, plain_counts
 from ground_station.zenoh_out import snapshot_to_dict, state_word, wheel_health
 from protocols.alerts import AlertKind, AlertRecord, AlertState, to_json
 from protocols.keys import DEFAULT_ROVER_ID, check_rover_id
+from protocols.motor import TABLE_I, NominalMotor
 
 DEFAULT_MAVLINK = "udpout:127.0.0.1:14550"
 #: publish health / MAVLink ticks / view refresh this often (wall seconds)
@@ -112,7 +113,8 @@ def _delta_cell(w: WheelSnapshot) -> str:
 class AlertSinks:
     """Where alert records go: JSON lines, zenoh, MAVLink. Close is idempotent."""
 
-    def __init__(self, args: argparse.Namespace, state: Callable[[], dict[str, Any]]) -> None:
+    def __init__(self, args: argparse.Namespace, state: Callable[[], dict[str, Any]],
+                 motor: NominalMotor = TABLE_I) -> None:
         self._closed = False
         self.file: IO[str] | None = None
         self._own_file = False
@@ -146,7 +148,7 @@ class AlertSinks:
                 out = MavlinkOutput(url, system_id=args.mavlink_sysid,
                                     signing_key_file=args.mavlink_key,
                                     allow_remote=args.mavlink_allow_remote)
-                self.mavlink.append((out, MavlinkReporter(out.mav, reporter_config(args))))
+                self.mavlink.append((out, MavlinkReporter(out.mav, reporter_config(motor))))
         except Exception:
             self.close()
             raise
@@ -244,7 +246,8 @@ def run(args: argparse.Namespace) -> int:
     view = _View(args.quiet, where)
     stats = ReceiveStats()
     try:
-        sinks = AlertSinks(args, lambda: snapshot_to_dict(pipeline.fdi.snapshot()))
+        sinks = AlertSinks(args, lambda: snapshot_to_dict(pipeline.fdi.snapshot()),
+                           pipeline.fdi.config.detector.motor)
         bus = open_bus(args)
         if args.log is not None:
             recorder = Recorder(args.log)

@@ -269,10 +269,6 @@ class _Rate:
             self.bad *= decay
             self.t_s = t_s
 
-    def active(self, rate_hz: float, fraction: float) -> bool:
-        total = self.good + self.bad
-        return self.bad / self.tau_s >= rate_hz and total > 0 and self.bad / total >= fraction
-
 
 class _Wheel:
     def __init__(self, rover: str, wheel: int, config: FdiConfig, seq: AlertSequence,
@@ -413,16 +409,9 @@ class RoverFdi:
             # Resumed after a loss: the tests restart, no stale state carries over.
             ws.silent = False
             ws.detector.note_gap()
-        lost = ws.lost
-        if lost.quiet:
-            # Nothing open and the bucket full (most samples): ws.lost.update(t_s, False)
-            # would only move its clock (see AlertLifecycle.quiet).
-            if not t_s < lost.clock_s:
-                lost.clock_s = t_s
-        else:
-            rec = lost.update(t_s, False)
-            if rec is not None:
-                out.append(rec)
+        rec = ws.lost.update(t_s, False)
+        if rec is not None:
+            out.append(rec)
         verdict = ws.detector.update(t_s, current_a, speed_rad_s, voltage_v)
         ws.recent.append((t_s, current_a, speed_rad_s))
         if t_last is None or t_s > t_last:
@@ -456,7 +445,7 @@ class RoverFdi:
             # below concludes then, without its steps. No model from the detector (so
             # _model_choice has nothing to weigh and leaves the torque balance alone), none
             # from the estimate, no episode for _pattern, and an inactive update of the
-            # quiet short-circuit lifecycle only moves its clock.
+            # quiet short-circuit lifecycle.
             ws.last_nominal = None
             ws.model = None
             ws.ratio = verdict.ratio
@@ -466,8 +455,7 @@ class RoverFdi:
             if tracker.samples and t_s - tracker.last_on_t_s > self._intermittent_hold_s:
                 tracker.reset()  # (as _pattern does between episodes)
                 ws.votes_a = ws.votes_b = 0
-            if not t_s < short.clock_s:
-                short.clock_s = t_s
+            short.update(t_s, False)
             return out
         rec = self._judge_short(ws, verdict, t_s, current_a, speed_rad_s, change, nominal)
         if rec is not None:
@@ -537,10 +525,7 @@ class RoverFdi:
                      and t_s - ws.tracker.last_on_t_s <= self._intermittent_hold_s)
         active = change or nominal is not None or held_open
         if not active and short.quiet:
-            # An inactive update of a quiet lifecycle only moves its clock (no detail to make).
-            if not t_s < short.clock_s:
-                short.clock_s = t_s
-            return None
+            return short.update(t_s, False)  # returns at once: no detail to make
         # A suspicion names the model and ratio only once the choice is decisive: the first
         # guess right after onset is often the wrong model (both explain a mean shift).
         named = ready or short.phase is _SUSPECTED
@@ -775,19 +760,13 @@ class RoverFdi:
         for ws in self._wheels.values():
             if ws.t_last is not None:
                 silent = t_s - ws.t_last > self._lost_after_s
-                lost = ws.lost
-                if not silent and lost.quiet:
-                    # Heard, nothing open (most ticks): the update would only move the clock.
-                    if not t_s < lost.clock_s:
-                        lost.clock_s = t_s
-                else:
-                    if silent:
-                        ws.silent = True
-                    rec = lost.update(
-                        t_s, silent,
-                        detail=f"no frame for {t_s - ws.t_last:.2f} s" if silent else "")
-                    if rec is not None:
-                        out.append(rec)
+                if silent:
+                    ws.silent = True
+                rec = ws.lost.update(
+                    t_s, silent,
+                    detail=f"no frame for {t_s - ws.t_last:.2f} s" if silent else "")
+                if rec is not None:
+                    out.append(rec)
             rec = self._corrupt_update(ws.rate, ws.corrupt, t_s)
             if rec is not None:
                 out.append(rec)
@@ -881,8 +860,8 @@ class RoverFdi:
         rate_t_s = rate.t_s
         if rate_t_s == _NEVER:
             return None
-        # rate.advance(t_s) and rate.active(...), inlined (the same arithmetic): five calls at
-        # every tick.
+        # rate.advance(t_s), inlined (the same arithmetic), and whether corrupt frames come
+        # faster than corrupt_rate_hz and make up corrupt_fraction of the wheel's frames.
         if t_s > rate_t_s:
             decay = _exp(-(t_s - rate_t_s) / rate.tau_s)
             rate.good *= decay
@@ -893,11 +872,6 @@ class RoverFdi:
         active = (bad / rate.tau_s >= self._corrupt_rate_hz and total > 0
                   and bad / total >= self._corrupt_fraction)
         if not active:
-            if life.quiet:
-                # Nothing open (most ticks): the update would only move the clock.
-                if not t_s < life.clock_s:
-                    life.clock_s = t_s
-                return None
             return life.update(t_s, False, detail="")
         return life.update(t_s, True, detail=f"{bad / rate.tau_s:.1f} corrupt frames/s")
 

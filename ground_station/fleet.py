@@ -46,6 +46,7 @@ from types import FrameType
 from typing import IO, Any
 
 from ground_station.errors import GroundStationError
+from ground_station.fdi import FdiConfig
 from ground_station.fleet_core import (
     EventKind,
     FleetCore,
@@ -137,7 +138,8 @@ class RoverOutputs:
 
                 out = MavlinkOutput(url, system_id=rover.sysid, signing_key_file=args.mavlink_key,
                                     allow_remote=args.mavlink_allow_remote)
-                self.mavlink.append((out, MavlinkReporter(out.mav, reporter_config(args))))
+                motor = rover.pipeline.fdi.config.detector.motor
+                self.mavlink.append((out, MavlinkReporter(out.mav, reporter_config(motor))))
         except Exception:
             self.close()
             raise
@@ -179,15 +181,12 @@ class RoverOutputs:
 class FleetMonitor:
     """The zenoh side of a fleet ground station around a :class:`FleetCore`."""
 
-    def __init__(self, args: argparse.Namespace, session: Any) -> None:
+    def __init__(self, args: argparse.Namespace, session: Any, config: FdiConfig) -> None:
         import zenoh
 
         self.args = args
         self.session = session
-        from ground_station.motor_file import fdi_config
-
-        self.core = FleetCore(args.fleet_member, sysid_base=args.mavlink_sysid,
-                              config=fdi_config(getattr(args, "motor", None)))
+        self.core = FleetCore(args.fleet_member, sysid_base=args.mavlink_sysid, config=config)
         self.outputs: dict[str, RoverOutputs] = {}
         self.file: IO[str] | None = None
         self._own_file = False
@@ -328,7 +327,9 @@ class FleetMonitor:
             self.file.close()
 
 
-def _check(args: argparse.Namespace) -> None:
+def _check(args: argparse.Namespace) -> FdiConfig:
+    """Refuse nonsense options; the FDI configuration of ``--motor`` (a bad motor file fails
+    here, before the session opens)."""
     if args.log is not None:
         raise GroundStationError("--log records one CAN bus; it does not apply to --from zenoh")
     if args.fleet_member is not None:
@@ -339,7 +340,7 @@ def _check(args: argparse.Namespace) -> None:
         raise GroundStationError(f"--alert-history must be >= 1, got {args.alert_history}")
     from ground_station.motor_file import fdi_config
 
-    fdi_config(getattr(args, "motor", None))  # a bad motor file fails before the session opens
+    return fdi_config(getattr(args, "motor", None))
 
 
 def fleet_net(args: argparse.Namespace) -> Any:
@@ -354,7 +355,7 @@ def fleet_net(args: argparse.Namespace) -> Any:
 def run_fleet(args: argparse.Namespace) -> int:
     from protocols.fleet_net import open_fleet_session
 
-    _check(args)
+    config = _check(args)
     stop = _Stop()
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     session = None
@@ -362,7 +363,7 @@ def run_fleet(args: argparse.Namespace) -> int:
     view = FleetView(args.quiet)
     try:
         session = open_fleet_session(fleet_net(args), "the fleet monitor's zenoh session")
-        monitor = FleetMonitor(args, session)
+        monitor = FleetMonitor(args, session, config)
         t_end = math.inf if args.duration is None else time.monotonic() + args.duration
         next_report = 0.0
         next_health = 0.0

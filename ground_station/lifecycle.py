@@ -137,10 +137,9 @@ class AlertLifecycle:
         self._tokens = float(self.config.burst)
         self._last_cleared = -math.inf
         self._last_record: AlertRecord | None = None
-        #: True while an inactive update could change nothing but :attr:`clock_s`: idle, the
-        #: input already inactive, the token bucket full. A caller on a hot path may then skip
-        #: ``update(t_s, False)`` and move the clock itself, exactly as update would:
-        #: ``if not t_s < life.clock_s: life.clock_s = t_s`` (set by :meth:`update` only).
+        #: True while an inactive update can change nothing but :attr:`clock_s`: idle, the
+        #: input already inactive, the token bucket full (set by :meth:`update` only, which
+        #: then returns at once). A caller may skip work whose only use is an inactive update.
         self.quiet = False
 
     @property
@@ -210,6 +209,11 @@ class AlertLifecycle:
         as the last one: the lifecycle's clock never runs backwards.
         """
         t_last = self.clock_s
+        if self.quiet and not active:
+            # Nothing open, nothing starting (most calls): only the clock moves.
+            if not t_s < t_last:  # (as below: a NaN time is taken as given)
+                self.clock_s = t_s
+            return None
         if t_s < t_last:
             t_s = t_last
         c = self.config

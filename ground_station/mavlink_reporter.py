@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink2
 from pymavlink.dialects.v20.common import MAVLink
@@ -33,7 +33,7 @@ from ground_station.mavlink_messages import (
     SysStatusSensor,
 )
 from protocols.alerts import AlertKind, AlertRecord, AlertState
-from protocols.motor import TABLE_I
+from protocols.motor import TABLE_I, NominalMotor
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from ground_station.fdi import RoverSnapshot
@@ -498,9 +498,7 @@ def _usec(now_s: float) -> int:
     return max(0, round(now_s * 1e6))
 
 
-def reporter_config(args: Any) -> ReporterConfig:
-    """The reporter's configuration for a monitor's command line: the over-current threshold is
-    the rated current of ``--motor`` (Table I without one)."""
-    from ground_station.motor_file import rated_current_a
-
-    return ReporterConfig(rated_current_a=rated_current_a(getattr(args, "motor", None)))
+def reporter_config(motor: NominalMotor) -> ReporterConfig:
+    """The reporter's configuration for a monitor judging against ``motor`` (``--motor``, as
+    the FDI already parsed it): the over-current threshold is its rated current."""
+    return ReporterConfig(rated_current_a=motor.rated_current_a)

@@ -48,9 +48,3 @@ def fdi_config(path: Path | None, base: FdiConfig | None = None) -> FdiConfig:
         raise ConfigError(f"--motor {path}: {exc}") from None
     return dataclasses.replace(
         config, detector=dataclasses.replace(config.detector, motor=motor))
-
-
-def rated_current_a(path: Path | None) -> float:
-    """The rated current (A) of the motor of ``path`` (Table I without one): the MAVLink
-    ESC over-current flag's threshold."""
-    return fdi_config(path).detector.motor.rated_current_a

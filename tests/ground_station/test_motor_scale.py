@@ -8,7 +8,6 @@ MAVLink over-current flag take the same file.
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 from ground_station.fleet_core import FleetCore
@@ -51,5 +50,5 @@ def test_the_fleet_monitor_judges_every_rover_against_the_motor_file() -> None:
 
 
 def test_the_over_current_flag_uses_the_motor_files_rated_current() -> None:
-    assert reporter_config(argparse.Namespace(motor=LARGE)).rated_current_a == 5.0
-    assert reporter_config(argparse.Namespace(motor=None)).rated_current_a == 1.6
+    assert reporter_config(fdi_config(LARGE).detector.motor).rated_current_a == 5.0
+    assert reporter_config(fdi_config(None).detector.motor).rated_current_a == 1.6
