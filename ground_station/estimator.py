@@ -27,6 +27,11 @@ nothing. L is not estimated: at 10-1000 Hz telemetry its term is a few millivolt
   ambient range allows, and a verdict that rests on that bound says so. An R confidently below
   it, with Ke in its band, is a Model A short, ``delta = 1 - R / R0(T)``.
 
+:class:`ResistanceDrift` compares a wheel with its own start against the rover's other wheels,
+and :class:`FallFit` fits how it falls short of that start, block by block, to each model: it
+names the model and sizes delta where the Kalman estimate lags a growing short and splits it
+between R and Ke by its random walk's ratio.
+
 Pure: no I/O; time is the telemetry's.
 """
 
@@ -149,6 +154,12 @@ def _assessment(model: ShortModel | None, ratio: float | None, ratio_sigma: floa
     return a
 
 
+def with_ratio(a: Assessment, ratio: float) -> Assessment:
+    """``a`` with another shorted fraction (its sigma and the rest kept)."""
+    return _assessment(a.model, ratio, a.ratio_sigma, a.z_resistance, a.z_emf,
+                       a.ambient_bound, a.relative, a.decided)
+
+
 def without_verdict(a: Assessment) -> Assessment:
     """``a`` without its model, ratio and ratio sigma: what an estimate that supports no
     verdict says (its z values and ambient bound kept)."""
@@ -183,9 +194,14 @@ class MotorEstimator:
         self._noise_blocks = 0
         #: Blocks learnt since the last :meth:`widen` (or reset).
         self.blocks_since_widen = 0
-        #: Mean current (A) and speed (rad/s) of the latest complete block.
+        #: Mean current (A), speed (rad/s) and voltage (V) of the latest complete block, its
+        #: mean's variance from the parity noise and model error (V^2), and the factor R has
+        #: at the winding's temperature over R_ref (1.0 when no temperature is known).
         self.block_current_a = 0.0
         self.block_speed_rad_s = 0.0
+        self.block_voltage_v = 0.0
+        self.block_var_v2 = 0.0
+        self.block_resistance_factor = 1.0
         # :attr:`estimate`, made when first asked for after the state it reports last moved
         # (at a block's end, a widen, a reset or a change of temperature knowledge).
         self._estimate: ParameterEstimate | None = None
@@ -253,6 +269,7 @@ class MotorEstimator:
         i_m, w_m, v_m = self._si / n, self._sw / n, self._sv / n
         self.block_current_a = i_m
         self.block_speed_rad_s = w_m
+        self.block_voltage_v = v_m
         # Noise variances of the block means of I and w, from first differences (a smooth
         # signal barely moves from one sample to the next; white noise doubles its variance).
         # A transient inside a block (a step of current) also moves the differences: each
@@ -282,6 +299,8 @@ class MotorEstimator:
         f = 1.0 if self._temperature_c is None else self.motor.resistance_factor(
             self._temperature_c)
         x0, x1 = i_m * f, w_m
+        self.block_var_v2 = sigma_v * sigma_v * (1.0 / n + self.config.model_error_fraction)
+        self.block_resistance_factor = f
         e = v_m - self._r * x0 - self._k * x1
         px0 = self._prr * x0 + self._prk * x1
         px1 = self._prk * x0 + self._pkk * x1
@@ -477,6 +496,16 @@ class ResistanceDrift:
         rise_k = m.max_winding_rise_k * min(peak_i2 / (m.rated_current_a ** 2), 1.0)
         return c.floor_rel + m.resistance_temp_coeff_per_k * rise_k
 
+    def healthy_reference(self) -> bool:
+        """The reference was learnt from a motor within its band: Ke within the nominal
+        band, and R no lower against the others than two healthy motors can differ."""
+        ref, k_ref = self.reference, self.emf_reference
+        if ref is None or k_ref is None:
+            return False
+        m = self.motor
+        tol = m.tolerance_rel
+        return k_ref >= m.emf_band_v_s_rad()[0] and ref >= (1.0 - tol) / (1.0 + tol)
+
     def emf_risen(self, est: ParameterEstimate, sigmas: float = 3.0) -> bool:
         """Ke confidently above the wheel's own reference: no short raises Ke, so an estimate
         that says so (one still re-learning after a change, along the direction the drive
@@ -512,7 +541,8 @@ class ResistanceDrift:
     def judge(self, est: ParameterEstimate, peer_ohm: float | None, peer_sigma_ohm: float,
               allowance: float, current_a: float, speed_rad_s: float,
               decide_sigma: float = 4.0, max_ratio: float = 0.95, model_margin: float = 2.0,
-              standing: ShortModel | None = None) -> Assessment | None:
+              standing: ShortModel | None = None,
+              fall: tuple[float, float, float] | None = None) -> Assessment | None:
         """A Model A or B verdict, or None (no peers, nothing confident, or a fall that
         neither model fits once the drive has moved). Before the drive has moved since the
         fall began, the verdict carries the likelier model with ``decided=False``.
@@ -529,6 +559,8 @@ class ResistanceDrift:
         (held hysteresis): it is kept for as long as the wheel still falls short of its
         reference beyond the allowance at all, ``z >= 0``; an operating point that tells little
         (low current) neither confirms nor clears it, and an undecided model keeps its own.
+        ``fall``: :meth:`FallFit.fitted` against this wheel's reference, when there is one: it
+        names the model and sizes delta instead of the estimate's split of the fall.
         """
         if peer_ohm is None or peer_ohm <= 0.0 or est.resistance_ohm <= 0.0:
             return None
@@ -581,10 +613,17 @@ class ResistanceDrift:
                 # by (2 - delta) delta. Least squares in the estimate's own metric; where the
                 # drive has not yet told R from Ke both fit, and the verdict waits.
                 # A standing verdict's model changes only on twice the evidence that named it.
-                model, log_odds = self._choose(
-                    dr, dk, r_h, k_ref, p_rr + (c.floor_rel * r_h) ** 2,
-                    p_kk + (c.emf_floor_rel * k_ref) ** 2, p_rk,
-                    model_margin if standing is None else 2.0 * model_margin)
+                margin = model_margin if standing is None else 2.0 * model_margin
+                if fall is not None:
+                    # The raw blocks against the reference: no lag, no random-walk split.
+                    log_odds = fall[2]
+                    model = (ShortModel.A if log_odds >= margin
+                             else ShortModel.B if log_odds <= -margin else None)
+                    excited = model is not None
+                else:
+                    model, log_odds = self._choose(
+                        dr, dk, r_h, k_ref, p_rr + (c.floor_rel * r_h) ** 2,
+                        p_kk + (c.emf_floor_rel * k_ref) ** 2, p_rk, margin)
                 decided = True
                 if model is None or not excited:
                     model = standing
@@ -595,10 +634,15 @@ class ResistanceDrift:
                     model = ShortModel.A if log_odds >= 0.0 else ShortModel.B
                     decided = False
                 if model is ShortModel.B:
-                    ratio = d / (r_h * i + 2.0 * k_ref * abs(w))
-                    ratio = d / (r_h * i + (2.0 - ratio) * k_ref * abs(w))
+                    if fall is not None:
+                        ratio = fall[1]
+                    else:
+                        ratio = d / (r_h * i + 2.0 * k_ref * abs(w))
+                        ratio = d / (r_h * i + (2.0 - ratio) * k_ref * abs(w))
                     scale = r_h * i + 2.0 * k_ref * abs(w)
                 else:
+                    if fall is not None:
+                        ratio = fall[0]
                     scale = r_h * i
                 s_d = math.hypot(math.sqrt(max(var, 0.0)), slack) / scale
                 return _assessment(model, min(max(ratio, 0.0), max_ratio), s_d, z_ref, 0.0,
@@ -611,3 +655,142 @@ class ResistanceDrift:
             return _assessment(ShortModel.A, min(max(1.0 - q, 0.0), max_ratio), s_d, z_spread,
                                0.0, not est.temperature_known, relative=True)
         return None
+
+
+class FallFit:
+    """How a wheel falls short of its healthy self, fitted block by block to each model.
+
+    The Kalman estimate splits a slow fall between R and Ke along the direction the drive
+    does not excite by its random walk's ratio, and lags a growing short: at one operating
+    point a Model A short growing to 10 % read as Model B with delta 0.02, and a Model B
+    short's delta from Ke alone fell 0.04 behind. The raw block means have neither fault: the
+    fall ``d_k = r_h f_k I_k + k_ref w_k - V_k`` against the wheel's healthy reference (``r_h``
+    and ``k_ref`` from :class:`ResistanceDrift`) is ``delta r_h f I`` under Model A and
+    ``delta r_h f I + (2 delta - delta^2) k_ref w`` under Model B. Each is fitted by weighted
+    least squares with delta linear in time over exponentially forgotten blocks
+    (``level_tau_s``, short, so a ramp that stops is followed within seconds): that sizes
+    delta. The model is named by the same fit to the differences of neighbouring blocks
+    (``tau_s``): a step of the operating point moves the fall by ``delta`` times the step of
+    each model's signature, and slow drifts (heat, an error of the reference) cancel. The
+    log-odds of A against B is half the difference of those misfits, discounted by the better
+    model's scatter beyond the blocks' noise, and stays near zero wherever the blocks share
+    one operating point (both fit), as it should. Model B's signature is linearised at the
+    previous fit's delta. Measured on synthetic ramps (``tests/ground_station/test_fall_fit.py``)
+    delta stays within 0.04 of the truth at 0.2-2 %/s, the ramp's start and end included.
+    """
+
+    __slots__ = ("tau_s", "level_tau_s", "_t", "_a", "_b", "delta_b", "_prev", "_diff", "_n_diff",
+                 "_diff_dd")
+
+    #: Two blocks further apart than this (s) are not differenced (a gap, a standstill).
+    max_step_s = 0.35
+    #: The log-odds is 0 until the differences' forgotten count reaches this.
+    min_differences = 10.0
+
+    def __init__(self, tau_s: float = 10.0, level_tau_s: float = 3.0) -> None:
+        self.tau_s = tau_s
+        self.level_tau_s = level_tau_s
+        self.reset()
+
+    def reset(self) -> None:
+        self._t: float | None = None
+        # Per model: S0 = sum w u^2, S1 = sum w u^2 tau, S2 = sum w u^2 tau^2,
+        # Q0 = sum w u d, Q1 = sum w u d tau, with tau = t_k - (latest t).
+        self._a = [0.0, 0.0, 0.0, 0.0, 0.0]
+        self._b = [0.0, 0.0, 0.0, 0.0, 0.0]
+        self.delta_b = 0.0
+        # The previous block's (t, d, r_h f I, k_ref w, var) and the differenced sums: per model
+        # sum w du^2, sum w du dd, then sum w dd^2.
+        self._prev: tuple[float, float, float, float, float] | None = None
+        self._diff = ([0.0, 0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0])
+        self._n_diff = 0.0  # the differences' forgotten count
+        self._diff_dd = 0.0  # and their sum w dd^2
+
+    def add(self, t_s: float, current_a: float, speed_rad_s: float, voltage_v: float,
+            var_v2: float, r_h_ohm: float, k_ref_v_s_rad: float,
+            resistance_factor: float = 1.0) -> None:
+        """One block mean against the healthy reference ``(r_h_ohm, k_ref_v_s_rad)``."""
+        if var_v2 <= 0.0 or not math.isfinite(var_v2):
+            return
+        t_prev = self._t
+        if t_prev is not None and t_s > t_prev:
+            dt = t_s - t_prev
+            lam_level = math.exp(-dt / self.level_tau_s)
+            lam = math.exp(-dt / self.tau_s)
+            for s in (self._a, self._b, *self._diff):
+                if s is self._diff[0]:
+                    lam_level = lam  # (the differences are forgotten more slowly)
+                s0, s1, s2, q0, q1 = s
+                s[0] = lam_level * s0
+                s[1] = lam_level * (s1 - dt * s0)
+                s[2] = lam_level * (s2 - 2.0 * dt * s1 + dt * dt * s0)
+                s[3] = lam_level * q0
+                s[4] = lam_level * (q1 - dt * q0)
+            self._n_diff *= lam
+            self._diff_dd *= lam
+        if t_prev is None or t_s > t_prev:
+            self._t = t_s
+        x_r = r_h_ohm * resistance_factor * current_a
+        x_k = k_ref_v_s_rad * speed_rad_s
+        d = x_r + x_k - voltage_v
+        w = 1.0 / var_v2
+        g = 2.0 - min(max(self.delta_b, 0.0), 0.95)
+        u_b = x_r + g * x_k
+        for s, u in ((self._a, x_r), (self._b, u_b)):
+            s[0] += w * u * u
+            s[3] += w * u * d
+        self.delta_b = self._fit(self._b)[0]
+        prev = self._prev
+        if prev is not None and 0.0 < t_s - prev[0] <= self.max_step_s:
+            # Between two neighbouring blocks delta barely moves: the change of the fall
+            # follows the change of the operating point, d(fall) = delta d(u), and no slow
+            # drift (a ramp, heat, an error of the reference) enters.
+            # With delta = a + b tau (tau = 0 now), d_k - d_(k-1) = a (u_k - u_(k-1))
+            # + b dt u_(k-1): the level fit's two regressors, differenced.
+            dd = d - prev[1]
+            step = t_s - prev[0]
+            ua_prev = prev[2]
+            # (Both blocks linearised at the same delta: its own wander is no regressor.)
+            ub_prev = prev[2] + g * prev[3]
+            wd = 1.0 / (var_v2 + prev[4])
+            for s, du, x2 in ((self._diff[0], x_r - ua_prev, step * ua_prev),
+                              (self._diff[1], u_b - ub_prev, step * ub_prev)):
+                s[0] += wd * du * du
+                s[1] += wd * du * x2
+                s[2] += wd * x2 * x2
+                s[3] += wd * du * dd
+                s[4] += wd * x2 * dd
+            self._n_diff += 1.0
+            self._diff_dd += wd * dd * dd
+        self._prev = (t_s, d, x_r, x_k, var_v2)
+
+    @staticmethod
+    def _fit(s: list[float]) -> tuple[float, float]:
+        """(delta now, weighted misfit) of ``d = (a + b tau) u``; a constant where the line
+        is not determined."""
+        s0, s1, s2, q0, q1 = s
+        if s0 <= 0.0:
+            return 0.0, 0.0
+        det = s0 * s2 - s1 * s1
+        if det > 1e-9 * s0 * s2 and s2 > 0.0:
+            a = (q0 * s2 - q1 * s1) / det
+            b = (s0 * q1 - s1 * q0) / det
+            return a, -(a * q0 + b * q1)
+        a = q0 / s0
+        return a, -a * q0
+
+    def fitted(self) -> tuple[float, float, float]:
+        """(delta under A, delta under B (linearised), log-odds A:B from the differences)."""
+        da = self._fit(self._a)[0]
+        db = self._fit(self._b)[0]
+        misfit_a = self._fit(self._diff[0])[1]
+        misfit_b = self._fit(self._diff[1])[1]
+        # The misfits are relative to sum w dd^2, common to both; the better model's own
+        # misfit per degree of freedom says how far the blocks scatter beyond the noise they
+        # are weighed with (model error, neighbouring differences sharing a block), and the
+        # evidence is discounted by that much.
+        if self._n_diff < self.min_differences:
+            return da, db, 0.0  # (two lines through a handful of points fit anything)
+        dof = self._n_diff - 2.0
+        scatter = max((self._diff_dd + min(misfit_a, misfit_b)) / dof, 1.0)
+        return da, db, 0.5 * (misfit_b - misfit_a) / scatter

@@ -52,10 +52,12 @@ from ground_station.estimator import (
     Assessment,
     DriftConfig,
     EstimatorConfig,
+    FallFit,
     MotorEstimator,
     ParameterEstimate,
     ResistanceDrift,
     assess,
+    with_ratio,
     without_verdict,
 )
 from ground_station.intermittent import IntermittencyTracker
@@ -297,6 +299,7 @@ class _Wheel:
         self.estimator = MotorEstimator(config.detector.motor, config.estimator)
         self.assessment: Assessment | None = None
         self.drift = ResistanceDrift(config.detector.motor, config.drift)
+        self.fall = FallFit()
         self.drift_before_change = 0.0
         self.nominal_run = 0
         self.last_nominal: Assessment | None = None
@@ -586,6 +589,14 @@ class RoverFdi:
         est = ws.estimator.estimate
         ws.drift.load(t_s, ws.estimator.block_current_a)
         peer, peer_sigma = self._peer_resistance(ws)
+        drift = ws.drift
+        fall = None
+        if drift.reference is not None and drift.emf_reference is not None and peer is not None:
+            e = ws.estimator
+            ws.fall.add(t_s, e.block_current_a, e.block_speed_rad_s, e.block_voltage_v,
+                        e.block_var_v2, drift.reference * peer, drift.emf_reference,
+                        e.block_resistance_factor)
+            fall = ws.fall.fitted()
         # Hysteresis: a verdict that stands is kept down to half the sigmas, so an estimate
         # near the line does not clear and raise the alert in turn.
         sigma = cfg.estimator.decide_sigma
@@ -608,6 +619,12 @@ class RoverFdi:
                 and k_ref >= motor.emf_band_v_s_rad()[0]
                 and est.emf_constant_v_s_rad > k_ref * (1.0 - motor.tolerance_rel))
         if verdict.model is not None and not edge:
+            if fall is not None and drift.healthy_reference():
+                # The wheel was healthy when its reference was learnt: the fall against it
+                # sizes the short without the estimate's lag (Model B) and without the
+                # coldest ambient's bound (Model A, no temperature: a lower bound on delta).
+                ratio = fall[1] if verdict.model is _MODEL_B else fall[0]
+                return with_ratio(verdict, min(max(ratio, 0.0), cfg.detector.max_ratio))
             return verdict  # a verdict already
         w1, w2, w3, w4 = self._wheels.values()
         peak_i2 = max(w1.drift.peak_i2, w2.drift.peak_i2, w3.drift.peak_i2, w4.drift.peak_i2)
@@ -618,7 +635,7 @@ class RoverFdi:
         drifted = ws.drift.judge(est, peer, peer_sigma, allowance,
                                  ws.estimator.block_current_a, ws.estimator.block_speed_rad_s,
                                  sigma, cfg.detector.max_ratio, cfg.detector.model_margin,
-                                 standing)
+                                 standing, fall)
         if drifted is None or ws.drift.emf_risen(est):
             if edge:  # the comparison with the wheel's start is not decided yet: wait for it
                 return without_verdict(verdict)
