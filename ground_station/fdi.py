@@ -78,6 +78,7 @@ _MODEL_A = ShortModel.A
 _MODEL_B = ShortModel.B
 _IDLE = Phase.IDLE
 _SUSPECTED = Phase.SUSPECTED
+_CONFIRMED = Phase.CONFIRMED
 _NEVER = -math.inf
 _exp = math.exp
 _isfinite = math.isfinite
@@ -489,6 +490,13 @@ class RoverFdi:
             # its verdict (nominal_hold_blocks) rather than confirm the change fit's model.
             ready = False
         named_by = nominal or ws.last_nominal
+        standing = self._standing(ws) if ws.tracker.last_off_t_s is not None else None
+        if named_by is not None and standing is not None and named_by.model is not standing[0]:
+            # The short has switched off in this episode: the estimate averages shorted and
+            # healthy blocks, so its model is neither's (a Model B 25 % short making contact
+            # half the time was re-reported as A 0.13). It may not overturn the confirmed
+            # model; the episode's pattern sizes the short.
+            named_by = None
         if (named_by is not None and named_by.relative and change and ready
                 and model is not None and model is not named_by.model):
             # The change test has decided the model (with the torque balance) and the
@@ -663,6 +671,16 @@ class RoverFdi:
         sigma = 1.25 * sum(e.resistance_sigma_ohm for e in peers) / n / math.sqrt(n)
         return median, sigma
 
+    @staticmethod
+    def _standing(ws: _Wheel) -> tuple[ShortModel, float | None] | None:
+        """The model and ratio of the wheel's confirmed short-circuit alert, or None."""
+        if ws.short.phase is not _CONFIRMED:
+            return None
+        last = ws.short.last_record
+        if last is None or last.model is None:
+            return None
+        return ShortModel(last.model), last.ratio
+
     def _model_choice(
         self, ws: _Wheel, verdict: WheelVerdict, t_s: float
     ) -> tuple[ShortModel | None, float | None, float, bool]:
@@ -675,6 +693,16 @@ class RoverFdi:
         cap = self._odds_cap
         log_odds = min(max(verdict.model_log_odds, -cap), cap)
         change = verdict.change_t_s
+        off = ws.tracker.last_off_t_s
+        if change is not None and off is not None and off > change:
+            standing = self._standing(ws)
+            if standing is not None and verdict.model is not None \
+                    and verdict.model is not standing[0]:
+                # The short has switched off since the change point the test placed (a
+                # contact that comes and goes): the fit since then mixes shorted and healthy
+                # samples, and its model is neither's (a Model B 25 % short re-read as A 0.67
+                # at +20 nats). It may not overturn the confirmed model.
+                return standing[0], standing[1], 0.0, True
         if verdict.model is None or change is None or not self.config.use_torque_balance:
             return verdict.model, verdict.ratio, log_odds, abs(log_odds) >= margin
         if ws.torque_change != change:

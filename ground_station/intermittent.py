@@ -49,6 +49,10 @@ class IntermittencyTracker:
         self.shorted = 0
         self.cycles = 0  # completed off -> on switches after the first contact
         self.last_on_t_s = -math.inf
+        #: When the short last switched off in this episode (the first sample of that off
+        #: run, debounced), or None while it has not.
+        self.last_off_t_s: float | None = None
+        self._run_t_s = -math.inf  # the current run's first sample
         self._state: bool | None = None  # debounced
         self._run_state: bool | None = None
         self._run = 0
@@ -93,10 +97,12 @@ class IntermittencyTracker:
         if on == self._run_state:
             self._run += 1
         else:
-            self._run_state, self._run = on, 1
+            self._run_state, self._run, self._run_t_s = on, 1, t_s
         if self._run >= c.debounce and self._state is not on:
             if on and self._state is False:
                 self.cycles += 1
+            elif not on and self._state is True:
+                self.last_off_t_s = self._run_t_s
             self._state = on
 
     @property

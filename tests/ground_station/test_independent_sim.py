@@ -70,6 +70,20 @@ def test_a_fast_growing_model_a_short_ends_at_its_true_size(tmp_path: Path) -> N
         assert r.ratio is not None and abs(r.ratio - fault.delta_at(r.t - epoch)) <= 0.05
 
 
+def test_an_intermittent_model_b_short_is_never_reported_as_model_a(tmp_path: Path) -> None:
+    # Model B 25 % making contact 0.5 s in every 1 s. At the second contact the change test
+    # placed its change point before the first switch-off, and its fit over shorted and
+    # healthy samples said A at +20 nats: an `updated` record said A 0.67 (and, with that fit
+    # set aside, the parameter estimate's average over both said A 0.13). The confirmed model
+    # now stands while the short comes and goes.
+    shorts, epoch, fault = _replayed("intermittent_B25", tmp_path)
+    assert {r.wheel for r in shorts} == {2}
+    named = [r for r in shorts if r.state in (AlertState.CONFIRMED, AlertState.UPDATED)]
+    assert named and all(r.model == "B" for r in named)
+    assert named[-1].pattern == "intermittent"
+    assert all(r.ratio is not None and abs(r.ratio - 0.25) <= 0.05 for r in named)
+
+
 def test_a_24_v_rover_is_judged_against_its_own_motor(tmp_path: Path) -> None:
     # The simulator's large rover (24 V, R 0.8 ohm, Ke 0.9 V s/rad, 40 kg) with its motor
     # file: its genuine frames (13-18 V) are not withheld as corrupt, and a Model B short
