@@ -154,9 +154,9 @@ def _assessment(model: ShortModel | None, ratio: float | None, ratio_sigma: floa
     return a
 
 
-def with_ratio(a: Assessment, ratio: float) -> Assessment:
-    """``a`` with another shorted fraction (its sigma and the rest kept)."""
-    return _assessment(a.model, ratio, a.ratio_sigma, a.z_resistance, a.z_emf,
+def with_model_ratio(a: Assessment, model: ShortModel, ratio: float) -> Assessment:
+    """``a`` with another model and shorted fraction (its sigma and the rest kept)."""
+    return _assessment(model, ratio, a.ratio_sigma, a.z_resistance, a.z_emf,
                        a.ambient_bound, a.relative, a.decided)
 
 
@@ -680,7 +680,7 @@ class FallFit:
     """
 
     __slots__ = ("tau_s", "level_tau_s", "_t", "_a", "_b", "delta_b", "_prev", "_diff", "_n_diff",
-                 "_diff_dd")
+                 "_diff_dd", "blocks")
 
     #: Two blocks further apart than this (s) are not differenced (a gap, a standstill).
     max_step_s = 0.35
@@ -699,6 +699,7 @@ class FallFit:
         self._a = [0.0, 0.0, 0.0, 0.0, 0.0]
         self._b = [0.0, 0.0, 0.0, 0.0, 0.0]
         self.delta_b = 0.0
+        self.blocks = 0  # blocks added since the reset
         # The previous block's (t, d, r_h f I, k_ref w, var) and the differenced sums: per model
         # sum w du^2, sum w du dd, then sum w dd^2.
         self._prev: tuple[float, float, float, float, float] | None = None
@@ -740,6 +741,7 @@ class FallFit:
             s[0] += w * u * u
             s[3] += w * u * d
         self.delta_b = self._fit(self._b)[0]
+        self.blocks += 1
         prev = self._prev
         if prev is not None and 0.0 < t_s - prev[0] <= self.max_step_s:
             # Between two neighbouring blocks delta barely moves: the change of the fall

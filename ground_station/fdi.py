@@ -57,7 +57,7 @@ from ground_station.estimator import (
     ParameterEstimate,
     ResistanceDrift,
     assess,
-    with_ratio,
+    with_model_ratio,
     without_verdict,
 )
 from ground_station.intermittent import IntermittencyTracker
@@ -79,6 +79,8 @@ _MODEL_B = ShortModel.B
 _IDLE = Phase.IDLE
 _SUSPECTED = Phase.SUSPECTED
 _CONFIRMED = Phase.CONFIRMED
+#: Blocks the fall's fit needs (since a change restarted it) before it sizes a short.
+_FALL_MIN_BLOCKS = 5
 _NEVER = -math.inf
 _exp = math.exp
 _isfinite = math.isfinite
@@ -429,6 +431,9 @@ class RoverFdi:
             # How far R had already fallen against the other wheels: the change test's
             # baseline may have followed that much of a short that grew into it.
             ws.drift_before_change = max(ws.drift.last_ratio, 0.0)
+            # The fall's fit assumes delta smooth in time: a step it would read as the wrong
+            # model (an abrupt Model B 10 % short as A at +4 nats). It starts again here.
+            ws.fall.reset()
             a = ws.assessment
             if a is None or a.model is None or a.relative:
                 # (An estimate that already places the motor outside its nominal band has
@@ -604,7 +609,8 @@ class RoverFdi:
             ws.fall.add(t_s, e.block_current_a, e.block_speed_rad_s, e.block_voltage_v,
                         e.block_var_v2, drift.reference * peer, drift.emf_reference,
                         e.block_resistance_factor)
-            fall = ws.fall.fitted()
+            if ws.fall.blocks >= _FALL_MIN_BLOCKS:
+                fall = ws.fall.fitted()
         # Hysteresis: a verdict that stands is kept down to half the sigmas, so an estimate
         # near the line does not clear and raise the alert in turn.
         sigma = cfg.estimator.decide_sigma
@@ -631,8 +637,19 @@ class RoverFdi:
                 # The wheel was healthy when its reference was learnt: the fall against it
                 # sizes the short without the estimate's lag (Model B) and without the
                 # coldest ambient's bound (Model A, no temperature: a lower bound on delta).
-                ratio = fall[1] if verdict.model is _MODEL_B else fall[0]
-                return with_ratio(verdict, min(max(ratio, 0.0), cfg.detector.max_ratio))
+                # Where the fall's own evidence says the other model beyond twice the margin,
+                # it names it: an estimate re-learnt at one operating point after a change
+                # puts the whole fall into R (a 24 V rover's growing Model B short was
+                # reported as A 0.7-0.95 for 4 s).
+                model, log_odds = verdict.model, fall[2]
+                flip = 2.0 * cfg.detector.model_margin
+                if model is _MODEL_A and log_odds <= -flip:
+                    model = _MODEL_B
+                elif model is _MODEL_B and log_odds >= flip:
+                    model = _MODEL_A
+                ratio = fall[1] if model is _MODEL_B else fall[0]
+                return with_model_ratio(verdict, model,
+                                        min(max(ratio, 0.0), cfg.detector.max_ratio))
             return verdict  # a verdict already
         w1, w2, w3, w4 = self._wheels.values()
         peak_i2 = max(w1.drift.peak_i2, w2.drift.peak_i2, w3.drift.peak_i2, w4.drift.peak_i2)

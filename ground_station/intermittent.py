@@ -68,8 +68,21 @@ class IntermittencyTracker:
         on = residual_v < -c.on_sigma * sigma_v
         if not on and self.shorted >= 2 and self._aa > 0.0:
             # Not shorted, or shorted where the short cannot show (little current, a stop):
-            # a sample counts as "off" only where the short seen so far would stand out.
-            expected = -self._ea / self._aa * abs(resistance_ohm * current_a)
+            # a sample counts as "off" only where the short seen so far would stand out, as
+            # the model its shorted samples fit would show it here (both, while they cannot
+            # tell: the smaller). Model A's size alone, for a Model B 5 % short, said it
+            # should stand out at low speed where it does not, and a steady short was
+            # flagged intermittent for 9 s.
+            a = resistance_ohm * current_a
+            expected = -self._ea / self._aa * abs(a)
+            model = self.choose()
+            if model is not ShortModel.A:
+                d_b = self.ratio(ShortModel.B)
+                if d_b is not None:
+                    cw = emf_v_s_rad * speed_rad_s
+                    expected_b = abs(d_b * (a + 2.0 * cw) - d_b * d_b * cw)
+                    expected = expected_b if model is ShortModel.B else min(expected,
+                                                                           expected_b)
             if expected < (c.on_sigma + c.off_margin_sigma) * sigma_v:
                 return
         elif not on and self.shorted < 2:

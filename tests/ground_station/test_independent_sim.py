@@ -84,6 +84,28 @@ def test_an_intermittent_model_b_short_is_never_reported_as_model_a(tmp_path: Pa
     assert all(r.ratio is not None and abs(r.ratio - 0.25) <= 0.05 for r in named)
 
 
+def test_a_small_steady_model_b_short_is_not_flagged_intermittent(tmp_path: Path) -> None:
+    # Model B 5 %: at low speed its residual falls below the "shorted" line. The tracker took
+    # such samples for "off" where Model A's size said the short would stand out, and flagged
+    # a steady short intermittent (84 % of the time) for 9 s. It now asks the model the
+    # shorted samples fit.
+    shorts, epoch, fault = _replayed("abrupt_B5", tmp_path)
+    named = [r for r in shorts if r.state in (AlertState.CONFIRMED, AlertState.UPDATED)]
+    assert named and all(r.model == "B" for r in named)
+    assert all(r.pattern == "steady" for r in named)
+    assert all(r.ratio is not None and abs(r.ratio - 0.05) <= 0.02 for r in named)
+
+
+def test_an_abrupt_model_b_short_stays_model_b(tmp_path: Path) -> None:
+    # The fall's fit (delta linear in time) read an abrupt step as the other model: with its
+    # evidence allowed to rename the band's verdict, an abrupt Model B 10 % short was
+    # re-reported as A 0.42-0.79. The fit starts again when the change test fires.
+    shorts, epoch, fault = _replayed("abrupt_B10", tmp_path)
+    named = [r for r in shorts if r.state in (AlertState.CONFIRMED, AlertState.UPDATED)]
+    assert named and all(r.model == "B" for r in named)
+    assert all(r.ratio is not None and abs(r.ratio - 0.1) <= 0.02 for r in named)
+
+
 def test_a_24_v_rover_is_judged_against_its_own_motor(tmp_path: Path) -> None:
     # The simulator's large rover (24 V, R 0.8 ohm, Ke 0.9 V s/rad, 40 kg) with its motor
     # file: its genuine frames (13-18 V) are not withheld as corrupt, and a Model B short
@@ -104,3 +126,9 @@ def test_a_24_v_rover_is_judged_against_its_own_motor(tmp_path: Path) -> None:
     assert {r.wheel for r in shorts} == {1}
     confirmed = [r for r in shorts if r.state is AlertState.CONFIRMED]
     assert confirmed and confirmed[0].model == "B"
+    # After the change test fired, the parameter estimate re-learnt at one operating point put
+    # the whole fall into R, and `updated` records said A 0.7-0.95 for 4 s; the fall against
+    # the wheel's own start names B throughout.
+    named = [r for r in shorts if r.state in (AlertState.CONFIRMED, AlertState.UPDATED)]
+    assert all(r.model == "B" for r in named)
+    assert abs(named[-1].ratio - 0.3) <= 0.05
