@@ -303,6 +303,8 @@ class _Wheel:
         self.assessment: Assessment | None = None
         self.drift = ResistanceDrift(config.detector.motor, config.drift)
         self.fall = FallFit()
+        #: When the change test last made the estimator forget its certainty, or None.
+        self.widen_t_s: float | None = None
         self.drift_before_change = 0.0
         self.nominal_run = 0
         self.last_nominal: Assessment | None = None
@@ -440,6 +442,7 @@ class RoverFdi:
                 # seen the change: a short that began while the change test was still
                 # learning its baseline. Forgetting it would only delay the verdict.)
                 ws.estimator.widen()
+                ws.widen_t_s = t_s
                 ws.nominal_run = 0
         ws.changed = change
         # The estimator weighs blocks by the differences' noise: the test's own level may
@@ -502,11 +505,17 @@ class RoverFdi:
             # half the time was re-reported as A 0.13). It may not overturn the confirmed
             # model; the episode's pattern sizes the short.
             named_by = None
-        if (named_by is not None and named_by.relative and change and ready
-                and model is not None and model is not named_by.model):
+        if (named_by is not None and change and ready and model is not None
+                and model is not named_by.model
+                and (named_by.relative or (ws.widen_t_s is not None
+                                           and verdict.change_t_s is not None
+                                           and ws.widen_t_s >= verdict.change_t_s))):
             # The change test has decided the model (with the torque balance) and the
             # comparison with the wheel's start says otherwise: that comparison rests on an
             # estimate that was re-learning through the change, the test on the change itself.
+            # So does the band's verdict of an estimate that forgot its certainty at this
+            # change and re-learnt at one operating point (a 12 V rover's growing Model B
+            # short re-read as A 0.24-0.38 for 5 s, against the change test's -22 nats).
             named_by = None
         if named_by is not None:
             # The estimate outside the band (or, while the alert is open and the estimate has

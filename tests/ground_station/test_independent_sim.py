@@ -132,3 +132,25 @@ def test_a_24_v_rover_is_judged_against_its_own_motor(tmp_path: Path) -> None:
     named = [r for r in shorts if r.state in (AlertState.CONFIRMED, AlertState.UPDATED)]
     assert all(r.model == "B" for r in named)
     assert abs(named[-1].ratio - 0.3) <= 0.05
+
+
+def test_a_12_v_rovers_growing_model_b_short_stays_model_b(tmp_path: Path) -> None:
+    # The simulator's small rover (12 V, R 1 ohm, Ke 0.12 V s/rad): after the change test
+    # fired on its growing Model B short, the parameter estimate forgot its certainty and
+    # re-learnt at one operating point with the whole fall in R; its band verdict said A
+    # 0.24-0.38 for 5 s against the change test's B at -22 nats. Such an estimate no longer
+    # overturns the change test's decided model.
+    from ground_station.motor_file import fdi_config
+
+    sim = _tool()
+    small = sim.MOTOR_SETS["small"]
+    scenario = next(s for s in sim.scenarios() if s.name == "growing_B30_40s")
+    entry = sim.generate(scenario, tmp_path, "blf", sim.Encoder(), small)
+    motor = tmp_path / "small.toml"
+    motor.write_text(small.motor_toml())
+    result = replay(Path(entry["file"]), config=fdi_config(motor))
+    shorts = [r for r in result.alerts if r.kind is AlertKind.SHORT_CIRCUIT]
+    assert {r.wheel for r in shorts} == {1}
+    named = [r for r in shorts if r.state in (AlertState.CONFIRMED, AlertState.UPDATED)]
+    assert named and all(r.model == "B" for r in named)
+    assert abs(named[-1].ratio - 0.3) <= 0.05
