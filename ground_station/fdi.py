@@ -305,6 +305,10 @@ class _Wheel:
         self.fall = FallFit()
         #: When the change test last made the estimator forget its certainty, or None.
         self.widen_t_s: float | None = None
+        #: ``fall.fitted()`` as of the latest block (None before the reference), and whether
+        #: the latest change came inside a fall under way (a ramp).
+        self.fall_fit: tuple[float, float, float] | None = None
+        self.in_ramp = False
         self.drift_before_change = 0.0
         self.nominal_run = 0
         self.last_nominal: Assessment | None = None
@@ -434,8 +438,12 @@ class RoverFdi:
             # baseline may have followed that much of a short that grew into it.
             ws.drift_before_change = max(ws.drift.last_ratio, 0.0)
             # The fall's fit assumes delta smooth in time: a step it would read as the wrong
-            # model (an abrupt Model B 10 % short as A at +4 nats). It starts again here.
-            ws.fall.reset()
+            # model (an abrupt Model B 10 % short as A at +4 nats), so it starts again here;
+            # but a change inside a fall already under way is a ramp, which it does model
+            # and the change fit (a step) does not: then its evidence joins the change fit's.
+            ws.in_ramp = ws.drift_before_change >= self.config.ramp_fall_ratio
+            if not ws.in_ramp:
+                ws.fall.reset()
             a = ws.assessment
             if a is None or a.model is None or a.relative:
                 # (An estimate that already places the motor outside its nominal band has
@@ -620,6 +628,7 @@ class RoverFdi:
                         e.block_resistance_factor)
             if ws.fall.blocks >= _FALL_MIN_BLOCKS:
                 fall = ws.fall.fitted()
+        ws.fall_fit = fall
         # Hysteresis: a verdict that stands is kept down to half the sigmas, so an estimate
         # near the line does not clear and raise the alert in turn.
         sigma = cfg.estimator.decide_sigma
@@ -746,6 +755,9 @@ class RoverFdi:
             ws.torque_llr = self._torque_balance(ws, verdict, t_s)
         if ws.torque_llr is not None:
             log_odds -= ws.torque_llr
+        if ws.in_ramp and ws.fall_fit is not None:
+            # A ramp: the change fit's step misfits both models and its odds say little.
+            log_odds = ws.fall_fit[2] - (ws.torque_llr or 0.0)
         if log_odds >= 0.0:
             model, ratio = _MODEL_A, verdict.ratio_a
         else:

@@ -99,6 +99,8 @@ CASES: list[list[ShortCircuitFault]] = [
     # growing at 1.5 %/s from t = 2 s (delta 10 % at t = 8.67 s)
     [ShortCircuitFault(4, FaultModel.A, 0.3, Schedule(onset_s=2.0, ramp_s=20.0))],
     [ShortCircuitFault(3, FaultModel.A, 0.2)],  # power-on, outside any pair of healthy motors
+    # Model B growing at 1 %/s from t = 6 s
+    [ShortCircuitFault(1, FaultModel.B, 0.3, Schedule(onset_s=6.0, ramp_s=30.0))],
 ]
 
 
@@ -221,6 +223,16 @@ def test_a_growing_model_a_short_is_confirmed_by_ten_percent_and_followed(teleme
     assert all(r.model == "A" for r in named)
     for r in named:  # the reported delta follows the truth
         assert r.ratio is not None and abs(r.ratio - 0.3 * (r.t - 2.0) / 20.0) <= 0.05
+
+
+def test_a_growing_model_b_short_is_named_b_and_followed(telemetry) -> None:  # type: ignore[no-untyped-def]
+    records = _shorts(telemetry[8])
+    assert {r.wheel for r in records} == {1}
+    named = [r for r in records if r.state in (AlertState.CONFIRMED, AlertState.UPDATED)]
+    assert named and named[0].t <= 6.0 + 5.0  # by the time delta reaches 5 %
+    assert all(r.model == "B" for r in named)
+    for r in named:
+        assert r.ratio is not None and abs(r.ratio - 0.3 * (r.t - 6.0) / 30.0) <= 0.05
 
 
 def test_a_model_a_short_outside_any_healthy_pair_is_found_without_a_temperature(
