@@ -309,6 +309,8 @@ class _Wheel:
         #: the latest change came inside a fall under way (a ramp).
         self.fall_fit: tuple[float, float, float] | None = None
         self.in_ramp = False
+        #: (block time, the drift judge's fall in Model A's units) of the latest blocks.
+        self.fall_history: deque[tuple[float, float]] = deque(maxlen=64)
         self.drift_before_change = 0.0
         self.nominal_run = 0
         self.last_nominal: Assessment | None = None
@@ -441,7 +443,11 @@ class RoverFdi:
             # model (an abrupt Model B 10 % short as A at +4 nats), so it starts again here;
             # but a change inside a fall already under way is a ramp, which it does model
             # and the change fit (a step) does not: then its evidence joins the change fit's.
-            ws.in_ramp = ws.drift_before_change >= self.config.ramp_fall_ratio
+            # (As of the change point, not now: the test fires a while after an abrupt short
+            # began, and the blocks in between have seen that short's own fall.)
+            change_t = verdict.change_t_s
+            before = [r for t_b, r in ws.fall_history if change_t is not None and t_b < change_t]
+            ws.in_ramp = bool(before) and before[-1] >= self.config.ramp_fall_ratio
             if not ws.in_ramp:
                 ws.fall.reset()
             a = ws.assessment
@@ -679,6 +685,7 @@ class RoverFdi:
                                  ws.estimator.block_current_a, ws.estimator.block_speed_rad_s,
                                  sigma, cfg.detector.max_ratio, cfg.detector.model_margin,
                                  standing, fall)
+        ws.fall_history.append((t_s, ws.drift.last_ratio))
         if drifted is None or ws.drift.emf_risen(est):
             if edge:  # the comparison with the wheel's start is not decided yet: wait for it
                 return without_verdict(verdict)
