@@ -442,7 +442,8 @@ class RoverFdi:
             # The fall's fit assumes delta smooth in time: a step it would read as the wrong
             # model (an abrupt Model B 10 % short as A at +4 nats), so it starts again here;
             # but a change inside a fall already under way is a ramp, which it does model
-            # and the change fit (a step) does not: then its evidence joins the change fit's.
+            # and the change fit (a step) does not: then it names the model in the change
+            # fit's place (_model_choice).
             # (As of the change point, not now: the test fires a while after an abrupt short
             # began, and the blocks in between have seen that short's own fall.)
             change_t = verdict.change_t_s
