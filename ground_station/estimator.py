@@ -307,7 +307,7 @@ class MotorEstimator:
         # A block mean also carries what the quasi-static relation misses (transients,
         # quantisation), which does not average away: a part of the per-sample variance is
         # kept whatever the block length (with 1/n alone the filter was over-confident).
-        s = sigma_v * sigma_v * (1.0 / n + self.config.model_error_fraction) + x0 * px0 + x1 * px1
+        s = self.block_var_v2 + x0 * px0 + x1 * px1
         if e * e > c.outlier_sigma * c.outlier_sigma * s:
             # A block the filter cannot explain (a short that switched inside it, a step):
             # not learnt from. Several in a row mean the motor changed: re-learn it.

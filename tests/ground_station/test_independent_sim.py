@@ -38,6 +38,20 @@ def _replayed(name: str, tmp_path: Path) -> tuple[list[AlertRecord], float, obje
     return shorts, float(entry["epoch"]), scenario.faults[0]
 
 
+def _replayed_with_motor(name: str, motor_set: str, tmp_path: Path) -> list[AlertRecord]:
+    """Every alert of scenario ``name`` on the simulator's ``motor_set`` rover, replayed with
+    that rover's motor file."""
+    from ground_station.motor_file import fdi_config
+
+    sim = _tool()
+    motor_def = sim.MOTOR_SETS[motor_set]
+    scenario = next(s for s in sim.scenarios() if s.name == name)
+    entry = sim.generate(scenario, tmp_path, "blf", sim.Encoder(), motor_def)
+    motor = tmp_path / f"{motor_set}.toml"
+    motor.write_text(motor_def.motor_toml())
+    return replay(Path(entry["file"]), config=fdi_config(motor)).alerts
+
+
 def test_a_slowly_growing_model_a_short_is_followed_without_clearing(tmp_path: Path) -> None:
     # Model A growing to 20 % over 100 s on wheel 4 (+-5 % motors): stretches at low current
     # tell the comparison with the wheel's start little, and once confirmed it must neither
@@ -111,18 +125,10 @@ def test_a_24_v_rover_is_judged_against_its_own_motor(tmp_path: Path) -> None:
     # file: its genuine frames (13-18 V) are not withheld as corrupt, and a Model B short
     # growing to 30 % over 40 s is first confirmed as B. Its torque balance sees load changes
     # of 0.1-0.7 N m across turns: judged with Table I's 0.008 N m spread it said A, -125 nats.
-    from ground_station.motor_file import fdi_config
-
-    sim = _tool()
-    large = sim.MOTOR_SETS["large"]
-    scenario = next(s for s in sim.scenarios() if s.name == "growing_B30_40s")
-    entry = sim.generate(scenario, tmp_path, "blf", sim.Encoder(), large)
-    motor = tmp_path / "large.toml"
-    motor.write_text(large.motor_toml())
-    result = replay(Path(entry["file"]), config=fdi_config(motor))
-    kinds = {r.kind for r in result.alerts}
+    alerts = _replayed_with_motor("growing_B30_40s", "large", tmp_path)
+    kinds = {r.kind for r in alerts}
     assert kinds == {AlertKind.SHORT_CIRCUIT}, kinds
-    shorts = [r for r in result.alerts if r.kind is AlertKind.SHORT_CIRCUIT]
+    shorts = [r for r in alerts if r.kind is AlertKind.SHORT_CIRCUIT]
     assert {r.wheel for r in shorts} == {1}
     confirmed = [r for r in shorts if r.state is AlertState.CONFIRMED]
     assert confirmed and confirmed[0].model == "B"
@@ -140,16 +146,8 @@ def test_a_12_v_rovers_growing_model_b_short_stays_model_b(tmp_path: Path) -> No
     # re-learnt at one operating point with the whole fall in R; its band verdict said A
     # 0.24-0.38 for 5 s against the change test's B at -22 nats. Such an estimate no longer
     # overturns the change test's decided model.
-    from ground_station.motor_file import fdi_config
-
-    sim = _tool()
-    small = sim.MOTOR_SETS["small"]
-    scenario = next(s for s in sim.scenarios() if s.name == "growing_B30_40s")
-    entry = sim.generate(scenario, tmp_path, "blf", sim.Encoder(), small)
-    motor = tmp_path / "small.toml"
-    motor.write_text(small.motor_toml())
-    result = replay(Path(entry["file"]), config=fdi_config(motor))
-    shorts = [r for r in result.alerts if r.kind is AlertKind.SHORT_CIRCUIT]
+    alerts = _replayed_with_motor("growing_B30_40s", "small", tmp_path)
+    shorts = [r for r in alerts if r.kind is AlertKind.SHORT_CIRCUIT]
     assert {r.wheel for r in shorts} == {1}
     named = [r for r in shorts if r.state in (AlertState.CONFIRMED, AlertState.UPDATED)]
     assert named and all(r.model == "B" for r in named)
