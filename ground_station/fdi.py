@@ -109,6 +109,14 @@ def _corrupt_lifecycle() -> LifecycleConfig:
     )
 
 
+#: The torque balance's jump is also measured at earlier moments, this far apart (s), over the
+#: ``torque_before_s`` before its own windows begin; the spread they show counts where at least
+#: :data:`_PSEUDO_MIN` of them fit in the wheels' recent samples (see
+#: :meth:`RoverFdi._torque_balance`).
+_PSEUDO_STEP_S = 0.1
+_PSEUDO_MIN = 5
+
+
 @dataclass(frozen=True)
 class FdiConfig:
     """Settings of :class:`RoverFdi` (telemetry seconds)."""
@@ -145,7 +153,9 @@ class FdiConfig:
     #: Rover torque balance for the model choice (see :meth:`RoverFdi._torque_balance`): used
     #: ``torque_after_s`` after the change point, comparing ``torque_before_s`` before it with
     #: the time from ``torque_skip_s`` after it; ``torque_sigma_nm`` is the spread of the
-    #: rover's total apparent-load change without a fault (terrain), N m, for the Table I motor
+    #: rover's total apparent-load change without a fault on steady driving (terrain; a drive
+    #: that moved its load more just before the change gets that spread instead), N m, for the
+    #: Table I motor
     #: (rated torque 0.35 N m/A x 1.6 A); a rover with another motor is a rover of another size,
     #: and the spread is scaled by its motor's rated torque (a 24 V, 0.9 N m/A, 5 A rover saw
     #: load changes of 0.1-0.7 N m across turns, 60 sigma of the Table I figure).
@@ -780,7 +790,9 @@ class RoverFdi:
         wheels share it (rigid ground contact, skid steer). Model A leaves Kt alone, so the sum
         does not jump at the change point; Model B lowers Kt by (1 - delta)^2 and the speed
         loops make up the torque with current, so the sum computed with the nominal Kt0 jumps
-        by ``Kt0 (2 delta - delta^2) I_f``. Gaussian likelihoods with ``torque_sigma_nm``.
+        by ``Kt0 (2 delta - delta^2) I_f``. Gaussian likelihoods with ``torque_sigma_nm``, or
+        with the mean square of the same jump measured at the moments (every
+        :data:`_PSEUDO_STEP_S`) of the ``torque_before_s`` just before, where that is larger.
         None when a wheel lacks data on either side of the change point.
         """
         cfg = self.config
@@ -797,6 +809,44 @@ class RoverFdi:
             if other is not faulty and ov is not None and ov.change_t_s is not None and \
                     change - cfg.torque_before_s <= ov.change_t_s <= t_s:
                 return None
+        jump = self._load_jump(faulty, change, t_s)
+        if jump is None:
+            return None
+        total, i_faulty = jump
+        mu_b = m.torque_constant_nm_a * (2.0 * delta_b - delta_b * delta_b) * i_faulty
+        # torque_sigma_nm is the spread over the reference window (torque_final_s -
+        # torque_skip_s after the change); a shorter window averages less terrain.
+        window = max(t_s - change - cfg.torque_skip_s, 0.05)
+        reference = max(cfg.torque_final_s - cfg.torque_skip_s, 0.05)
+        sigma_nm = cfg.torque_sigma_nm * (
+            (m.torque_constant_nm_a * m.rated_current_a)
+            / (TABLE_I.torque_constant_nm_a * TABLE_I.rated_current_a))
+        sigma2 = sigma_nm * sigma_nm * max(reference / window, 1.0)
+        # The same jump, measured at earlier moments just before this change, where no short
+        # had begun: a rover coming out of a turn, stopping or climbing moves its total load
+        # by far more than the steady-driving spread (campaign runs whose short began as a turn
+        # ended read 13-127 nats of the wrong model here), and the balance is then worth only
+        # what those moments show. Never less than the configured spread.
+        span = t_s - change
+        oldest = min(ws.recent[0][0] for ws in self._wheels.values() if ws.recent)
+        squares = []
+        tau = change - span - _PSEUDO_STEP_S
+        last = change - span - cfg.torque_before_s - 1e-9
+        while tau >= last and tau - cfg.torque_before_s >= oldest:
+            got = self._load_jump(faulty, tau, tau + span)
+            if got is not None:
+                squares.append(got[0] * got[0])
+            tau -= _PSEUDO_STEP_S
+        if len(squares) >= _PSEUDO_MIN:
+            sigma2 = max(sigma2, sum(squares) / len(squares))
+        return (total * mu_b - 0.5 * mu_b * mu_b) / sigma2
+
+    def _load_jump(self, faulty: _Wheel, change: float,
+                   t_s: float) -> tuple[float, float] | None:
+        """The rover's total apparent load after ``change`` (to ``t_s``) less before it, and the
+        faulty wheel's mean current after it; None when a wheel lacks data on either side."""
+        cfg = self.config
+        m = cfg.detector.motor
         total = 0.0
         i_faulty = 0.0
         for ws in self._wheels.values():
@@ -821,16 +871,7 @@ class RoverFdi:
                 if ws is faulty:
                     i_faulty = i_mean
             total += loads[1] - loads[0]
-        mu_b = m.torque_constant_nm_a * (2.0 * delta_b - delta_b * delta_b) * i_faulty
-        # torque_sigma_nm is the spread over the reference window (torque_final_s -
-        # torque_skip_s after the change); a shorter window averages less terrain.
-        window = max(t_s - change - cfg.torque_skip_s, 0.05)
-        reference = max(cfg.torque_final_s - cfg.torque_skip_s, 0.05)
-        sigma_nm = cfg.torque_sigma_nm * (
-            (m.torque_constant_nm_a * m.rated_current_a)
-            / (TABLE_I.torque_constant_nm_a * TABLE_I.rated_current_a))
-        sigma2 = sigma_nm * sigma_nm * max(reference / window, 1.0)
-        return (total * mu_b - 0.5 * mu_b * mu_b) / sigma2
+        return total, i_faulty
 
     def on_temperature(self, t_s: float, wheel: int, temperature_c: float) -> list[AlertRecord]:
         """The winding temperature of ``wheel`` (degC, e.g. a MotorThermal frame): from now on

@@ -1,0 +1,78 @@
+"""The rover torque balance that helps name a short's model: its spread is the one the drive
+shows just before the change, never less than the configured steady-driving spread."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from ground_station.fdi import RoverFdi
+from protocols.motor import TABLE_I
+
+CHANGE_S = 5.0
+LOOK_S = CHANGE_S + 0.25
+DELTA_B = 0.1
+
+
+def _fdi_with_history(turn_before_change: bool) -> RoverFdi:
+    """Four wheels at 100 Hz; from CHANGE_S wheel 2 draws the current a Model B 10 % short
+    needs (Kt down by (1 - delta)^2). With ``turn_before_change`` the left and right wheels'
+    currents swing against each other in the second before the change (a turn), and the
+    rover's total load swings with them."""
+    fdi = RoverFdi("r1")
+    t = np.arange(0.0, LOOK_S + 1e-9, 0.01)
+    for wheel in (1, 2, 3, 4):
+        current = np.full(t.size, 0.5)
+        if turn_before_change and wheel in (1, 3):
+            swing = (t > CHANGE_S - 1.2) & (t < CHANGE_S)
+            current[swing] += 0.25 * np.sin(2 * np.pi * (t[swing] - CHANGE_S) / 0.6)
+        if wheel == 2:
+            current[t >= CHANGE_S] = 0.5 / (1.0 - DELTA_B) ** 2
+        recent = fdi._wheels[wheel].recent
+        recent.extend(zip(t.tolist(), current.tolist(), [14.0] * t.size))
+    return fdi
+
+
+def _llr(fdi: RoverFdi) -> float:
+    verdict = SimpleNamespace(change_t_s=CHANGE_S, ratio_b=DELTA_B)
+    llr = fdi._torque_balance(fdi._wheels[2], verdict, LOOK_S)  # type: ignore[arg-type]
+    assert llr is not None
+    return llr
+
+
+def test_steady_driving_keeps_the_configured_spread() -> None:
+    fdi = _fdi_with_history(turn_before_change=False)
+    cfg = fdi.config
+    mu = TABLE_I.torque_constant_nm_a * (2 * DELTA_B - DELTA_B ** 2) * 0.5 / (1 - DELTA_B) ** 2
+    window = LOOK_S - CHANGE_S - cfg.torque_skip_s
+    sigma2 = cfg.torque_sigma_nm ** 2 * (cfg.torque_final_s - cfg.torque_skip_s) / window
+    # The jump is exactly the Model B one: ln p(B)/p(A) = mu^2 / (2 sigma^2).
+    assert _llr(fdi) == pytest.approx(mu * mu / (2 * sigma2), rel=1e-6)
+
+
+def test_a_turn_just_before_the_change_widens_the_spread() -> None:
+    steady = _llr(_fdi_with_history(turn_before_change=False))
+    turning = _llr(_fdi_with_history(turn_before_change=True))
+    assert steady > 3.0
+    # The same jump, but the drive moved the total load by far more than that a moment
+    # earlier: the balance may lean, it may not decide.
+    assert 0.0 < turning < 0.2 * steady
+
+
+@pytest.mark.parametrize(("model", "ratio", "rep"), [("A", 0.3, 0), ("A", 0.3, 4),
+                                                     ("B", 0.1, 3)])
+def test_campaign_shorts_at_a_turn_get_the_right_model(model: str, ratio: float,
+                                                       rep: int) -> None:
+    """Campaign runs whose short began as the rover came out of a turn: the turn's load change
+    read as the torque balance of the other model (at up to 29 nats) and overturned the
+    electrical evidence."""
+    from rover_hil.campaign import CampaignConfig, FaultShape, fault_spec
+    from rover_hil.runner import simulate_chunk
+    from rover_hil.scoring import score_run
+
+    spec = fault_spec(CampaignConfig.full(), model, ratio, FaultShape.ABRUPT, rep)
+    score = score_run(simulate_chunk([spec])[0]).detector[0]
+    assert score.detected and score.isolated
+    assert score.model == model
