@@ -743,6 +743,10 @@ class RoverFdi:
         # change; a short whose shape the fits do not have (a ramp that stops) piles up
         # misfit into thousands of nats for either side. It counts for at most
         # electrical_odds_cap, so the torque balance, which sees Kt directly, can outvote it.
+        # The balance counts for at most as much: it assumes the short leaves the rover's
+        # motion alone, and a large one can turn the rover (a Model A 70 % short read as B at
+        # 127 nats as the guidance steered against it). Where both saturate against each other
+        # the choice is left to the lifecycle's wait.
         cap = self._odds_cap
         log_odds = min(max(verdict.model_log_odds, -cap), cap)
         change = verdict.change_t_s
@@ -772,7 +776,7 @@ class RoverFdi:
             ws.torque_tried = True
             ws.torque_llr = self._torque_balance(ws, verdict, t_s)
         if ws.torque_llr is not None:
-            log_odds -= ws.torque_llr
+            log_odds -= min(max(ws.torque_llr, -cap), cap)
         if ws.in_ramp and ws.fall_fit is not None:
             # A ramp: the change fit's step misfits both models and its odds say little.
             log_odds = ws.fall_fit[2] - (ws.torque_llr or 0.0)
