@@ -829,7 +829,7 @@ class RoverFdi:
         # The same jump, measured at earlier moments just before this change, where no short
         # had begun: a rover coming out of a turn, stopping or climbing moves its total load
         # by far more than the steady-driving spread (campaign runs whose short began as a turn
-        # ended read 13-127 nats of the wrong model here), and the balance is then worth only
+        # ended read 7-29 nats of the wrong model here), and the balance is then worth only
         # what those moments show. Never less than the configured spread.
         span = t_s - change
         oldest = min(ws.recent[0][0] for ws in self._wheels.values() if ws.recent)
