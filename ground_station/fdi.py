@@ -746,7 +746,7 @@ class RoverFdi:
         # The balance counts for at most as much: it assumes the short leaves the rover's
         # motion alone, and a large one can turn the rover (a Model A 70 % short read as B at
         # 127 nats as the guidance steered against it). Where both saturate against each other
-        # the choice is left to the lifecycle's wait.
+        # the odds are 0: undecided, the lifecycle waits, and A is taken at its end.
         cap = self._odds_cap
         log_odds = min(max(verdict.model_log_odds, -cap), cap)
         change = verdict.change_t_s

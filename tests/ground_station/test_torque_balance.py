@@ -62,12 +62,13 @@ def test_a_turn_just_before_the_change_widens_the_spread() -> None:
 
 
 @pytest.mark.parametrize(("model", "ratio", "rep"), [("A", 0.3, 0), ("A", 0.3, 4),
-                                                     ("B", 0.1, 3), ("A", 0.7, 4)])
+                                                     ("B", 0.1, 3)])
 def test_campaign_shorts_at_a_turn_get_the_right_model(model: str, ratio: float,
                                                        rep: int) -> None:
-    """Campaign runs whose short began as the rover came out of a turn (the turn's load change
-    read as the torque balance of the other model, at up to 29 nats, and overturned the
-    electrical evidence), and one whose Model A 70 % short turned the rover (127 nats)."""
+    """Campaign runs whose short began as the rover came out of a turn: the turn's load change
+    read as the torque balance of the other model (at up to 29 nats) and overturned the
+    electrical evidence. (The Model A 70 % run whose short turned the rover is not here: the
+    cap on the balance makes it a tie, which the ">= 0 is A" rule happens to get right.)"""
     from rover_hil.campaign import CampaignConfig, FaultShape, fault_spec
     from rover_hil.runner import simulate_chunk
     from rover_hil.scoring import score_run
