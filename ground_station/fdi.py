@@ -832,7 +832,7 @@ class RoverFdi:
         # ended read 7-29 nats of the wrong model here), and the balance is then worth only
         # what those moments show. Never less than the configured spread.
         span = t_s - change
-        oldest = min(ws.recent[0][0] for ws in self._wheels.values() if ws.recent)
+        oldest = min(ws.recent[0][0] for ws in self._wheels.values())  # each has >= 10 (above)
         squares = []
         tau = change - span - _PSEUDO_STEP_S
         last = change - span - cfg.torque_before_s - 1e-9
