@@ -512,8 +512,10 @@ class RoverFdi:
         elif short.phase is _IDLE:
             ws.last_nominal = None
         model, ratio, log_odds, ready = self._model_choice(ws, verdict, t_s)
-        if change and model is _MODEL_A and ratio is not None:
-            # The change fit's delta is relative to the baseline at the change point.
+        if change and model is _MODEL_A and ratio is not None and not (
+                ws.in_ramp and ws.fall_fit is not None):
+            # The change fit's delta is relative to the baseline at the change point (the
+            # fall's, inside a ramp, to the wheel's healthy start).
             ratio = 1.0 - (1.0 - ws.drift_before_change) * (1.0 - ratio)
         building = ws.assessment
         if (nominal is None and change and ready and building is not None
@@ -777,9 +779,18 @@ class RoverFdi:
             ws.torque_llr = self._torque_balance(ws, verdict, t_s)
         if ws.torque_llr is not None:
             log_odds -= min(max(ws.torque_llr, -cap), cap)
-        if ws.in_ramp and ws.fall_fit is not None:
-            # A ramp: the change fit's step misfits both models and its odds say little.
-            log_odds = ws.fall_fit[2] - (ws.torque_llr or 0.0)
+        fall = ws.fall_fit if ws.in_ramp else None
+        if fall is not None:
+            # A ramp: the change fit's step misfits both models and its odds say little. Nor
+            # does its delta, relative to a baseline that followed an unknown part of the
+            # ramp: the fall against the wheel's healthy start sizes it (a Model A short
+            # growing at 2 %/s was re-reported at 0.40 for a true 0.18).
+            torque = ws.torque_llr or 0.0
+            log_odds = fall[2] - min(max(torque, -cap), cap)
+            model = _MODEL_A if log_odds >= 0.0 else _MODEL_B
+            ratio = fall[0] if model is _MODEL_A else fall[1]
+            return (model, min(max(ratio, 0.0), self._max_ratio), log_odds,
+                    ws.torque_tried and abs(log_odds) >= margin)
         if log_odds >= 0.0:
             model, ratio = _MODEL_A, verdict.ratio_a
         else:
