@@ -788,8 +788,8 @@ class RoverFdi:
             torque = ws.torque_llr or 0.0
             log_odds = fall[2] - min(max(torque, -cap), cap)
             model = _MODEL_A if log_odds >= 0.0 else _MODEL_B
-            ratio = fall[0] if model is _MODEL_A else fall[1]
-            return (model, min(max(ratio, 0.0), self._max_ratio), log_odds,
+            delta = fall[0] if model is _MODEL_A else fall[1]
+            return (model, min(max(delta, 0.0), self._max_ratio), log_odds,
                     ws.torque_tried and abs(log_odds) >= margin)
         if log_odds >= 0.0:
             model, ratio = _MODEL_A, verdict.ratio_a
