@@ -1,0 +1,27 @@
+"""A change test that fires inside a growing short: the records keep the short's delta."""
+
+from __future__ import annotations
+
+
+def test_a_growing_short_keeps_its_delta_when_the_change_test_fires_inside_it() -> None:
+    """Campaign run growing A 1 %/s, rep 0: the short is confirmed from the comparison with the
+    wheel's own start near 10 %, and the change test then fires inside the ramp. Its step fit
+    is relative to a baseline that followed an unknown part of the ramp; composed with the
+    earlier fall it re-reported the short at 0.17, 0.33 and 0.37 for a true 0.11, 0.22 and
+    0.24. Every record from the confirmation on stays within +-0.05 of the truth."""
+    from rover_hil.campaign import CampaignConfig, growing_spec
+    from rover_hil.runner import simulate_chunk
+    from rover_hil.scoring import score_run
+
+    spec = growing_spec(CampaignConfig.full(), "A", 0.01, 0)
+    result = simulate_chunk([spec])[0]
+    fault = spec.faults[0]
+    onset_s, ramp_s = fault.schedule.onset_s, fault.schedule.ramp_s
+    records = [a for a in result.alerts
+               if a.wheel == fault.wheel and a.state.value in ("confirmed", "updated")]
+    assert len(records) >= 5
+    for a in records:
+        truth = fault.ratio * min(max((a.t - onset_s) / ramp_s, 0.0), 1.0)
+        assert a.model == "A"
+        assert a.ratio is not None and abs(a.ratio - truth) <= 0.05, (a.t, a.ratio, truth)
+    assert score_run(result).passed
