@@ -171,6 +171,10 @@ class FdiConfig:
     torque_before_s: float = 1.0
     torque_skip_s: float = 0.05
     torque_sigma_nm: float = 0.008
+    #: Where the capped electrical evidence and the capped torque balance contradict each other
+    #: at full strength, the suspicion is not confirmed by ``confirm_max_s`` on a tie: it waits
+    #: up to this long after the change point for the parameter estimate's verdict.
+    conflict_wait_s: float = 3.0
 
     def __post_init__(self) -> None:
         for name in ("lost_after_s", "max_late_s", "corrupt_window_s", "corrupt_rate_hz",
@@ -307,6 +311,9 @@ class _Wheel:
         self.torque_llr: float | None = None  # ln p(balance | B) / p(balance | A), or None
         self.torque_tried = False
         self.torque_looks = 0
+        #: The capped electrical evidence and torque balance contradict each other at full
+        #: strength (as of the latest model choice).
+        self.conflict = False
         self.model: ShortModel | None = None
         self.ratio: float | None = None
         self.estimator = MotorEstimator(config.detector.motor, config.estimator)
@@ -565,6 +572,13 @@ class RoverFdi:
             else:
                 ratio = named_by.ratio
             model, ready = named_by.model, named_by.decided
+        # Electrical evidence and torque balance contradicting each other at full strength
+        # are no tie to break by a rule: the suspicion waits for the parameter estimate (a
+        # late-started monitor's Model B 20 % short was confirmed as A 0.48 on such a tie,
+        # while the estimate was 1 s from naming B 0.19).
+        change_t = verdict.change_t_s
+        wait = (change and ws.conflict and named_by is None and change_t is not None
+                and t_s - change_t < self.config.conflict_wait_s)
         model, ratio, ready, pattern, duty = self._pattern(
             ws, verdict, t_s, current_a, speed_rad_s, change, model, ratio, ready)
         ws.model, ws.ratio = model, ratio
@@ -591,6 +605,7 @@ class RoverFdi:
                                          ws.estimator, pattern, duty),
             pattern=pattern if named else None,
             duty=duty if named else None,
+            wait=wait,
         )
 
     def _pattern(
@@ -762,6 +777,8 @@ class RoverFdi:
                 # samples, and its model is neither's (a Model B 25 % short re-read as A 0.67
                 # at +20 nats). It may not overturn the confirmed model.
                 return standing[0], standing[1], 0.0, True
+        if change is None:
+            ws.conflict = False
         if verdict.model is None or change is None or not self.config.use_torque_balance:
             return verdict.model, verdict.ratio, log_odds, abs(log_odds) >= margin
         if ws.torque_change != change:
@@ -769,6 +786,7 @@ class RoverFdi:
             ws.torque_llr = None
             ws.torque_tried = False
             ws.torque_looks = 0
+            ws.conflict = False
         # The balance is read early (torque_after_s), once more with the longer window
         # (torque_final_s), and a last time at torque_late_s for a short that ramps up; the
         # early look decides only where it is decisive on its own.
@@ -777,8 +795,13 @@ class RoverFdi:
             ws.torque_looks += 1
             ws.torque_tried = True
             ws.torque_llr = self._torque_balance(ws, verdict, t_s)
-        if ws.torque_llr is not None:
-            log_odds -= min(max(ws.torque_llr, -cap), cap)
+        torque_llr = ws.torque_llr
+        if torque_llr is not None:
+            # Both saturated against each other: a conflict, not a tie to break; it stands for
+            # the rest of this change (the fits move on, the estimate has not spoken yet).
+            ws.conflict = ws.conflict or (abs(log_odds) >= cap and abs(torque_llr) >= cap
+                                          and (log_odds > 0.0) is (torque_llr > 0.0))
+            log_odds -= min(max(torque_llr, -cap), cap)
         fall = ws.fall_fit if ws.in_ramp else None
         if fall is not None:
             # A ramp: the change fit's step misfits both models and its odds say little. Nor

@@ -170,7 +170,8 @@ class AlertLifecycle:
                                        or abs(ratio - last.ratio) >= c.update_ratio_step))
 
     def _event(self, t_s: float, active: bool, ready: bool, model: str | None = None,
-               ratio: float | None = None, pattern: str | None = None) -> Event | None:
+               ratio: float | None = None, pattern: str | None = None,
+               wait: bool = False) -> Event | None:
         c = self.config
         held = t_s - self._since + _EPS_S
         if self.phase is _IDLE:
@@ -179,7 +180,8 @@ class AlertLifecycle:
                 return Event.RAISE
             return None
         if self.phase is _SUSPECTED:
-            if active and held >= c.confirm_hold_s and (ready or held >= c.confirm_max_s):
+            if active and held >= c.confirm_hold_s and (
+                    ready or (held >= c.confirm_max_s and not wait)):
                 return Event.CONFIRM
             if not active and held >= c.drop_hold_s:
                 return Event.RELAX
@@ -200,12 +202,14 @@ class AlertLifecycle:
         detail: str | Callable[[], str] = "",
         pattern: str | None = None,
         duty: float | None = None,
+        wait: bool = False,
     ) -> AlertRecord | None:
         """Advance to telemetry time ``t_s`` with the input's activity; return a record or None.
 
-        ``ready`` gates confirmation (until ``confirm_max_s``); ``model`` and ``ratio`` go into
-        the record (short circuits); ``detail`` may be a callable, called only when a record is
-        made. A ``t_s`` earlier than the last one (a late frame) counts
+        ``ready`` gates confirmation (until ``confirm_max_s``, which does not apply while
+        ``wait``: the caller's evidence conflicts and more is coming); ``model`` and ``ratio``
+        go into the record (short circuits); ``detail`` may be a callable, called only when a
+        record is made. A ``t_s`` earlier than the last one (a late frame) counts
         as the last one: the lifecycle's clock never runs backwards.
         """
         t_last = self.clock_s
@@ -233,7 +237,7 @@ class AlertLifecycle:
             self._since = t_s
         if ratio is not None and not (math.isfinite(ratio) and 0.0 <= ratio < 1.0):
             ratio = None
-        event = self._event(t_s, active, ready, model, ratio, pattern)
+        event = self._event(t_s, active, ready, model, ratio, pattern, wait)
         if event is None:
             self.quiet = (self._active is False and self.phase is _IDLE
                           and self._tokens == c.burst)

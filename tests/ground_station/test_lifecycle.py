@@ -108,3 +108,23 @@ def test_bad_config() -> None:
         LifecycleConfig(confirm_hold_s=2.0, confirm_max_s=1.0)
     with pytest.raises(ConfigError):
         LifecycleConfig(burst=0)
+
+
+def test_wait_holds_a_suspicion_past_confirm_max_until_lifted() -> None:
+    """``wait`` (conflicting evidence, more to come) suspends ``confirm_max_s``: an unready
+    verdict stays suspected for as long as it is set and is confirmed once it is lifted;
+    a ready verdict is confirmed whatever ``wait`` says."""
+    life = AlertLifecycle("r1", 1, AlertKind.SHORT_CIRCUIT, CFG)
+    held = _drive(life, [(0.0, 3.0, True)], ready=False, wait=True, model="A", ratio=0.2)
+    assert [r.state for r in held] == [AlertState.SUSPECTED]
+    lifted = _drive(life, [(3.0, 3.1, True)], ready=False, wait=False, model="B", ratio=0.1)
+    assert [r.state for r in lifted] == [AlertState.CONFIRMED]
+    assert lifted[0].t == pytest.approx(3.0) and lifted[0].model == "B"
+    other = AlertLifecycle("r1", 2, AlertKind.SHORT_CIRCUIT, CFG)
+    ready = _drive(other, [(0.0, 0.5, True)], ready=True, wait=True, model="A", ratio=0.2)
+    assert [r.state for r in ready] == [AlertState.SUSPECTED, AlertState.CONFIRMED]
+    assert ready[1].t == pytest.approx(0.2)
+    plain = AlertLifecycle("r1", 3, AlertKind.SHORT_CIRCUIT, CFG)
+    unready = _drive(plain, [(0.0, 1.5, True)], ready=False, model="A", ratio=0.2)
+    assert [r.state for r in unready] == [AlertState.SUSPECTED, AlertState.CONFIRMED]
+    assert unready[1].t == pytest.approx(1.0)  # confirm_max_s

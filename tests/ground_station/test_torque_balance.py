@@ -77,3 +77,22 @@ def test_campaign_shorts_at_a_turn_get_the_right_model(model: str, ratio: float,
     score = score_run(simulate_chunk([spec])[0]).detector[0]
     assert score.detected and score.isolated
     assert score.model == model
+
+
+def test_a_conflict_of_both_capped_sources_waits_for_the_estimate() -> None:
+    """Campaign run late start B 20 %, rep 4: the monitor starts while the short is on, and at
+    the change the test places the electrical fits and the torque balance both saturate, for A
+    and for B. Their capped sum is 0, and the lifecycle used to confirm that tie as A 0.48 at
+    its 0.9 s. Now the suspicion waits for more evidence and is confirmed as B."""
+    from rover_hil.campaign import CampaignConfig, late_start_spec
+    from rover_hil.runner import simulate_chunk
+
+    spec = late_start_spec(CampaignConfig.full(), "B", 4)
+    result = simulate_chunk([spec])[0]
+    wheel = spec.faults[0].wheel
+    confirmed = [a for a in result.alerts
+                 if a.wheel == wheel and a.state.value in ("confirmed", "updated")]
+    assert confirmed, "the short is confirmed"
+    assert confirmed[0].model == "B"
+    assert all(a.model == "B" for a in confirmed)
+    assert all(a.wheel == wheel for a in result.alerts if a.kind.value == "short_circuit")
