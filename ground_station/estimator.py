@@ -477,6 +477,8 @@ class ResistanceDrift:
         #: The range of the resistive share over the blocks since the fall began, or None.
         self._share_lo: float | None = None
         self._share_hi = 0.0
+        #: The last verdict of the test against the reference, kept while it may stand.
+        self._held: Assessment | None = None
 
     def load(self, t_s: float, current_a: float) -> None:
         """The wheel's block-mean current at ``t_s``: its smoothed square and that's peak."""
@@ -598,6 +600,28 @@ class ResistanceDrift:
             ratio = d / (r_h * i)
             self.last_ratio = ratio
             z_ref = (d - slack) / math.sqrt(max(var, 1e-18))
+            held = self._held
+            if z_ref < 0.0 and standing is not None and held is not None \
+                    and held.model is standing and held.ratio is not None:
+                # Where the standing short itself would not stand out here, the point tells
+                # little: coasting at next to no current, a Model A short moves the voltage by
+                # delta R I only, and the estimate's wander along Ke outweighs it (a growing
+                # Model A short was cleared while the rover coasted downhill for 5 s, and
+                # raised again 3 s later). The verdict is kept; a point that would show it
+                # and does not clears it.
+                r_s = held.ratio
+                d_s = r_s * (r_h * i if standing is ShortModel.A
+                             else r_h * i + (2.0 - r_s) * k_ref * abs(w))
+                if (d_s - slack) / math.sqrt(max(var, 1e-18)) < decide_sigma:
+                    if fall is not None:
+                        r_s = min(max(fall[0] if standing is ShortModel.A else fall[1], 0.0),
+                                  max_ratio)
+                        if r_s != held.ratio:
+                            held = _assessment(standing, r_s, held.ratio_sigma,
+                                               held.z_resistance, 0.0, held.ambient_bound,
+                                               relative=True, decided=held.decided)
+                            self._held = held
+                    return held
             share = r_h * i / (r_h * i + 2.0 * k_ref * abs(w))
             if z_ref < 0.0:
                 self._share_lo = None
@@ -629,6 +653,7 @@ class ResistanceDrift:
                     model = standing
                 if model is None:
                     if excited or not math.isfinite(log_odds):
+                        self._held = None
                         return None  # the drive has told R from Ke, and neither model fits
                     # A fall, but no model yet: the likelier one, marked undecided.
                     model = ShortModel.A if log_odds >= 0.0 else ShortModel.B
@@ -645,8 +670,11 @@ class ResistanceDrift:
                         ratio = fall[0]
                     scale = r_h * i
                 s_d = math.hypot(math.sqrt(max(var, 0.0)), slack) / scale
-                return _assessment(model, min(max(ratio, 0.0), max_ratio), s_d, z_ref, 0.0,
-                                   not est.temperature_known, relative=True, decided=decided)
+                self._held = _assessment(model, min(max(ratio, 0.0), max_ratio), s_d, z_ref,
+                                         0.0, not est.temperature_known, relative=True,
+                                         decided=decided)
+                return self._held
+            self._held = None
         spread = (1.0 - tol) / (1.0 + tol) * (1.0 - allowance)
         z_spread = (spread - q) / s_q if s_q > 0.0 else 0.0
         if z_spread >= decide_sigma:

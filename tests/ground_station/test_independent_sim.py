@@ -152,3 +152,20 @@ def test_a_12_v_rovers_growing_model_b_short_stays_model_b(tmp_path: Path) -> No
     named = [r for r in shorts if r.state in (AlertState.CONFIRMED, AlertState.UPDATED)]
     assert named and all(r.model == "B" for r in named)
     assert abs(named[-1].ratio - 0.3) <= 0.05
+
+
+def test_a_growing_model_a_short_stays_open_while_the_rover_coasts(tmp_path: Path) -> None:
+    # The 24 V rover's Model A short growing to 30 % over 60 s on wheel 3: from 40.5 s the
+    # rover coasts downhill with next to no current for 5 s. There a Model A short moves the
+    # voltage by delta R I only, and the estimate's wander along Ke outweighed it: the
+    # confirmed short was cleared at 42.5 s and raised again at 45.7 s. A point where the
+    # short itself would not stand out neither confirms nor clears it.
+    alerts = _replayed_with_motor("growing_A30_60s", "large", tmp_path)
+    shorts = [r for r in alerts if r.kind is AlertKind.SHORT_CIRCUIT]
+    assert {r.wheel for r in shorts} == {3}
+    assert [r.state for r in shorts if r.state is AlertState.CLEARED] == []
+    confirmed = [r for r in shorts if r.state is AlertState.CONFIRMED]
+    assert len(confirmed) == 1 and confirmed[0].model == "A"
+    named = [r for r in shorts if r.state in (AlertState.CONFIRMED, AlertState.UPDATED)]
+    assert all(r.model == "A" for r in named)
+    assert abs(named[-1].ratio - 0.3) <= 0.05
