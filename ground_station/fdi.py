@@ -576,9 +576,18 @@ class RoverFdi:
         # are no tie to break by a rule: the suspicion waits for the parameter estimate (a
         # late-started monitor's Model B 20 % short was confirmed as A 0.48 on such a tie,
         # while the estimate was 1 s from naming B 0.19).
+        # A verdict of the estimate that is being held (nominal_hold_blocks) is waited for
+        # too, also by a change fit that has just become decisive: it either stands a few
+        # blocks later or breaks, which ends the wait (the same late-started B 20 % run was
+        # then confirmed by the change fit at 0.099, against its baseline, 0.1 s before the
+        # estimate's B 0.19 stood).
         change_t = verdict.change_t_s
+        held_next = (ws.nominal_run > 0 and building is not None
+                     and building.model is not None)
         wait = (change and ws.conflict and named_by is None and change_t is not None
-                and t_s - change_t < self.config.conflict_wait_s)
+                and (t_s - change_t < self.config.conflict_wait_s or held_next))
+        if wait and held_next:
+            ready = False
         model, ratio, ready, pattern, duty = self._pattern(
             ws, verdict, t_s, current_a, speed_rad_s, change, model, ratio, ready)
         ws.model, ws.ratio = model, ratio

@@ -83,9 +83,12 @@ def test_a_conflict_of_both_capped_sources_waits_for_the_estimate() -> None:
     """Campaign run late start B 20 %, rep 4: the monitor starts while the short is on, and at
     the change the test places the electrical fits and the torque balance both saturate, for A
     and for B. Their capped sum is 0, and the lifecycle used to confirm that tie as A 0.48 at
-    its 0.9 s. Now the suspicion waits for more evidence and is confirmed as B."""
+    its 0.9 s. Now the suspicion waits for more evidence and is confirmed as B; and not by the
+    change fit's 0.099 against its own baseline while the estimate's B 0.19 is a few blocks
+    from standing: it waits for that too, and the run passes its family's definition."""
     from rover_hil.campaign import CampaignConfig, late_start_spec
     from rover_hil.runner import simulate_chunk
+    from rover_hil.scoring import score_run
 
     spec = late_start_spec(CampaignConfig.full(), "B", 4)
     result = simulate_chunk([spec])[0]
@@ -96,3 +99,5 @@ def test_a_conflict_of_both_capped_sources_waits_for_the_estimate() -> None:
     assert confirmed[0].model == "B"
     assert all(a.model == "B" for a in confirmed)
     assert all(a.wheel == wheel for a in result.alerts if a.kind.value == "short_circuit")
+    assert confirmed[0].ratio is not None and abs(confirmed[0].ratio - 0.2) <= 0.05
+    assert score_run(result).passed
