@@ -805,20 +805,20 @@ class RoverFdi:
             ws.torque_tried = True
             ws.torque_llr = self._torque_balance(ws, verdict, t_s)
         torque_llr = ws.torque_llr
+        torque = 0.0 if torque_llr is None else min(max(torque_llr, -cap), cap)
         if torque_llr is not None:
             # Both saturated against each other: a conflict, not a tie to break; it stands for
             # the rest of this change (the fits move on, the estimate has not spoken yet).
             ws.conflict = ws.conflict or (abs(log_odds) >= cap and abs(torque_llr) >= cap
                                           and (log_odds > 0.0) is (torque_llr > 0.0))
-            log_odds -= min(max(torque_llr, -cap), cap)
+        log_odds -= torque
         fall = ws.fall_fit if ws.in_ramp else None
         if fall is not None:
             # A ramp: the change fit's step misfits both models and its odds say little. Nor
             # does its delta, relative to a baseline that followed an unknown part of the
             # ramp: the fall against the wheel's healthy start sizes it (a Model A short
             # growing at 2 %/s was re-reported at 0.40 for a true 0.18).
-            torque = ws.torque_llr or 0.0
-            log_odds = fall[2] - min(max(torque, -cap), cap)
+            log_odds = fall[2] - torque
             model = _MODEL_A if log_odds >= 0.0 else _MODEL_B
             delta = fall[0] if model is _MODEL_A else fall[1]
             return (model, min(max(delta, 0.0), self._max_ratio), log_odds,
