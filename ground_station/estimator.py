@@ -467,8 +467,11 @@ class ResistanceDrift:
         #: the reference).
         self.last_ratio = 0.0
         self._ref_n = 0
-        self._ref_w = self._ref_wq = self._ref_wk = self._ref_sk = 0.0
+        self._ref_w = self._ref_wq = self._ref_wk = self._ref_sk = self._ref_wc = 0.0
         self._emf_reference_sigma = 0.0
+        #: Correlation of the reference's ratio with its Ke: at the operating point the
+        #: reference was learnt at, the estimate knows ``R I + Ke w`` far better than R or Ke.
+        self._reference_correlation = 0.0
         #: The wheel's Ke when the reference was learnt (V s/rad), or None before.
         self.emf_reference: float | None = None
         self._i2 = 0.0
@@ -576,6 +579,10 @@ class ResistanceDrift:
             self._ref_wq += w * q
             self._ref_wk += w * est.emf_constant_v_s_rad
             self._ref_sk += est.emf_sigma_v_s_rad
+            # corr(q, Ke) = corr(R, Ke) times the share of q's variance that is this wheel's R
+            # (the peers' error is independent of this wheel's Ke); within [-1, 1].
+            self._ref_wc += w * est.correlation * (
+                q * est.resistance_sigma_ohm / est.resistance_ohm) / s_q
             self._ref_n += 1
             if self._ref_n == c.reference_blocks:
                 self.reference = self._ref_wq / self._ref_w
@@ -583,6 +590,7 @@ class ResistanceDrift:
                 # The blocks' errors are correlated (one filter): no 1/n gain.
                 self.reference_sigma = math.sqrt(self._ref_n / self._ref_w)
                 self._emf_reference_sigma = self._ref_sk / self._ref_n
+                self._reference_correlation = min(max(self._ref_wc / self._ref_w, -1.0), 1.0)
         tol = self.motor.tolerance_rel
         ref, k_ref = self.reference, self.emf_reference
         if ref is not None and k_ref is not None and abs(current_a) > 0.0:
@@ -593,7 +601,10 @@ class ResistanceDrift:
             sr, sk = est.resistance_sigma_ohm, est.emf_sigma_v_s_rad
             p_rr = sr * sr + (self.reference_sigma * peer_ohm) ** 2 + (ref * peer_sigma_ohm) ** 2
             p_kk = sk * sk + self._emf_reference_sigma ** 2
-            p_rk = est.correlation * sr * sk
+            # The reference's own R and Ke errors are correlated as the estimate's then were
+            # (one operating point: strongly negative), independent of today's estimate's.
+            p_rk = (est.correlation * sr * sk + self._reference_correlation
+                    * self.reference_sigma * peer_ohm * self._emf_reference_sigma)
             var = i * i * p_rr + w * w * p_kk + 2.0 * i * w * p_rk
             # Heat may lower R by the allowance; Ke's estimate wanders by the floor.
             slack = allowance * r_h * i + c.emf_floor_rel * k_ref * abs(w)

@@ -67,6 +67,21 @@ def test_a_slowly_growing_model_a_short_is_followed_without_clearing(tmp_path: P
         assert r.ratio is not None and abs(r.ratio - fault.delta_at(r.t - epoch)) <= 0.05
 
 
+def test_a_model_a_short_growing_at_half_a_percent_a_second_is_confirmed_by_ten_percent(
+        tmp_path: Path) -> None:
+    # Model A growing to 30 % over 60 s on wheel 3. The comparison with the wheel's start
+    # counted its reference's R and Ke errors as independent; learnt at one operating point
+    # they are strongly anti-correlated, and the fall's sigma came out 0.013 where 0.008 is
+    # right: confirmed at 34.4 s, delta 0.12 (wanted by 30 s, delta 0.10).
+    shorts, epoch, fault = _replayed("growing_A30_60s", tmp_path)
+    assert {r.wheel for r in shorts} == {3}
+    named = [r for r in shorts if r.state in (AlertState.CONFIRMED, AlertState.UPDATED)]
+    assert named and all(r.model == "A" for r in named)
+    assert fault.delta_at(named[0].t - epoch) <= 0.10
+    for r in named:
+        assert r.ratio is not None and abs(r.ratio - fault.delta_at(r.t - epoch)) <= 0.05
+
+
 def test_a_fast_growing_model_a_short_ends_at_its_true_size(tmp_path: Path) -> None:
     # Model A growing to 30 % over 20 s: once the estimate has re-learnt the changed motor
     # the change fit (relative to a baseline that followed part of the ramp) no longer
