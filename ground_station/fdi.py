@@ -603,7 +603,12 @@ class RoverFdi:
             return short.update(t_s, False)  # returns at once: no detail to make
         # A suspicion names the model and ratio only once the choice is decisive: the first
         # guess right after onset is often the wrong model (both explain a mean shift).
-        named = ready or short.phase is _SUSPECTED
+        # Once confirmed, an undecided choice that keeps the confirmed model still moves delta
+        # (at one operating point a growing short's model stays undecided for seconds, and
+        # its record froze meanwhile: confirmed A 0.084, the next record 3 s later, at 0.15).
+        last = short.last_record
+        named = (ready or short.phase is _SUSPECTED
+                 or (model is not None and last is not None and last.model == model._value_))
         return short.update(
             t_s,
             active,

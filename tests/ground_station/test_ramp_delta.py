@@ -25,3 +25,29 @@ def test_a_growing_short_keeps_its_delta_when_the_change_test_fires_inside_it() 
         assert a.model == "A"
         assert a.ratio is not None and abs(a.ratio - truth) <= 0.05, (a.t, a.ratio, truth)
     assert score_run(result).passed
+
+
+def test_a_confirmed_short_whose_model_is_still_undecided_keeps_reporting_its_delta() -> None:
+    """Campaign run growing A 2 %/s, rep 1: confirmed as A 0.084 from the comparison with the
+    wheel's own start while the drive held one operating point, so the model stayed undecided
+    (both models fit there). The records passed no delta while undecided: the next one came
+    3 s later, at 0.15, and the 5 s checkpoint saw 0.084 for a true 0.15. A choice that keeps
+    the confirmed model moves delta as a decided one does."""
+    from rover_hil.campaign import CampaignConfig, growing_spec
+    from rover_hil.runner import simulate_chunk
+    from rover_hil.scoring import score_run
+
+    spec = growing_spec(CampaignConfig.full(), "A", 0.02, 1)
+    result = simulate_chunk([spec])[0]
+    fault = spec.faults[0]
+    onset_s, ramp_s = fault.schedule.onset_s, fault.schedule.ramp_s
+    records = [a for a in result.alerts
+               if a.wheel == fault.wheel and a.state.value in ("confirmed", "updated")]
+    assert records and records[0].model == "A"
+    for a in records:
+        truth = fault.ratio * min(max((a.t - onset_s) / ramp_s, 0.0), 1.0)
+        assert a.ratio is not None and abs(a.ratio - truth) <= 0.05, (a.t, a.ratio, truth)
+    # A record at least once a second while the short grows by 2 % a second.
+    growing = [a.t for a in records if a.t <= onset_s + ramp_s]
+    assert max(b - a for a, b in zip(growing, growing[1:], strict=False)) <= 1.5
+    assert score_run(result).passed
