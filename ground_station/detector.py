@@ -81,9 +81,20 @@ class DetectorConfig:
 
     #: The nominal motor (``protocols.motor``; Table I unless a motor file says otherwise).
     motor: NominalMotor = field(default_factory=NominalMotor)
-    #: Telemetry seconds of (assumed healthy) data used to learn the baseline before testing.
+    #: Telemetry seconds of (assumed healthy) data used to learn the baseline before testing,
+    #: of which as many again with the wheel turning (``excitation_speed_rel``): a motor at a
+    #: standstill shows neither Ke nor the noise a turning encoder adds, and a detector that
+    #: calibrated there alarmed as the rover set off (a 200 Hz rover whose encoder's count is
+    #: 2.5 rad/s, a 24 V rover's breakaway current against R learnt from sensor offsets).
     calibration_s: float = 2.0
     calibration_min_samples: int = 50
+    #: The least block-mean current and speed that tell the baseline R and Ke, relative to
+    #: the rated current and the no-load speed (five times a sensor offset of 1 % and 0.5 %):
+    #: below, the regressor counts as zero and its term as noise (sensor offsets at a
+    #: standstill had taught a 5 ohm motor's baseline 7 ohm). The speed is also what counts as
+    #: turning for the calibration.
+    excitation_current_rel: float = 0.05
+    excitation_speed_rel: float = 0.025
     #: Prior standard deviations of the baseline around the nominal motor (relative / volts).
     prior_resistance_rel: float = 0.25
     prior_emf_rel: float = 0.10
@@ -155,6 +166,8 @@ class DetectorConfig:
             "threshold",
             "max_gap_s",
             "model_margin",
+            "excitation_current_rel",
+            "excitation_speed_rel",
         )
         for name in positive:
             value = getattr(self, name)

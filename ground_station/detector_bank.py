@@ -115,7 +115,11 @@ P_CALIBRATION_S = 25
 P_CALIBRATION_MIN_SAMPLES = 26
 P_MAX_RATIO = 27
 P_MAX_RATIO_RATE_PER_S = 28
-N_PARAMS = 29
+#: the least block-mean current (A) and speed (rad/s) that excite the baseline, and the least
+#: sample speed (rad/s) that counts as driving for the calibration
+P_EXCITE_I_A = 29
+P_EXCITE_W_RAD_S = 30
+N_PARAMS = 31
 
 # -- the per-channel state (S_*) -------------------------------------------------------------
 #: baseline theta = [R (ohm), Ke (V s/rad), c (V)]
@@ -184,7 +188,9 @@ S_FIT_LOG_ODDS = 46
 #: 1.0 once the channel has a verdict
 S_HAS_VERDICT = 47
 #: the change fit's 18 moment sums (see ChangeFit.accumulate), S_MOM .. S_MOM + 17
-S_MOM = 48
+#: telemetry seconds of driving seen while calibrating
+S_MOVING_S = 48
+S_MOM = 49
 N_MOM = 18
 #: the latest verdict, N_VERDICT fields V_* from S_VERDICT on
 S_VERDICT = S_MOM + N_MOM
@@ -282,6 +288,8 @@ def params_of(config: DetectorConfig) -> FloatArray:
     p[P_CALIBRATION_MIN_SAMPLES] = c.calibration_min_samples
     p[P_MAX_RATIO] = c.max_ratio
     p[P_MAX_RATIO_RATE_PER_S] = c.max_ratio_rate
+    p[P_EXCITE_I_A] = c.excitation_current_rel * m.rated_current_a
+    p[P_EXCITE_W_RAD_S] = c.excitation_speed_rel * m.no_load_speed_rad_s
     return p
 
 
@@ -369,6 +377,7 @@ def _reset(p: FloatArray, s: FloatArray) -> None:
     s[S_LAST_SPEED_RAD_S] = np.nan
     s[S_LAST_VOLTAGE_V] = np.nan
     s[S_CALIBRATING] = 1.0
+    s[S_MOVING_S] = 0.0
     s[S_HAS_VERDICT] = 0.0
     for k in range(N_VERDICT):
         s[S_VERDICT + k] = np.nan
@@ -747,10 +756,20 @@ def _learn_baseline(p: FloatArray, s: FloatArray, voltage_v: float, current_a: f
     p01 = s[S_P01]
     p02 = s[S_P02]
     p12 = s[S_P12]
+    # A regressor within a sensor's offset of zero tells its parameter nothing: it still
+    # predicts, but the block does not learn that parameter, and the prediction's uncertainty
+    # counts as noise.
+    unexcited = 0.0
+    if abs(bi) < p[P_EXCITE_I_A]:
+        unexcited += bi * bi * p00
+        bi = 0.0
+    if abs(bw) < p[P_EXCITE_W_RAD_S]:
+        unexcited += bw * bw * p11
+        bw = 0.0
     bx0 = p00 * bi + p01 * bw + p02
     bx1 = p01 * bi + p11 * bw + p12
     bx2 = p02 * bi + p12 * bw + p22
-    b_var = noise / n_b + bi * bx0 + bw * bx1 + bx2
+    b_var = noise / n_b + unexcited + bi * bx0 + bw * bx1 + bx2
     if b_var < 0.0:
         return OUTCOME_DOMAIN_ERROR
     b_lim = p[P_CLIP_SIGMA] * math.sqrt(b_var)
@@ -935,8 +954,11 @@ def _sample(p: FloatArray, s: FloatArray, hb: FloatArray, t_s: float, current_a:
         if code != OUTCOME_NEW:
             return code
     s[S_N_SAMPLES] += 1.0
+    if calibrating and abs(w) >= p[P_EXCITE_W_RAD_S]:
+        s[S_MOVING_S] += dt
     if calibrating and (t_s - s[S_T_FIRST_S] >= p[P_CALIBRATION_S]
-                        and s[S_N_SAMPLES] >= p[P_CALIBRATION_MIN_SAMPLES]):
+                        and s[S_N_SAMPLES] >= p[P_CALIBRATION_MIN_SAMPLES]
+                        and s[S_MOVING_S] >= p[P_CALIBRATION_S]):
         s[S_CALIBRATING] = 0.0
         calibrating = False
     # 5. Verdict.

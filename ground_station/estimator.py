@@ -190,6 +190,9 @@ class MotorEstimator:
         self._blocks = 0
         self._temperature_c: float | None = None
         self._var_i = self._var_w = 0.0  # per-sample sensor noise of I and w (running)
+        # The smallest non-zero step seen between two samples of I and of w: a quantised
+        # sensor's resolution (an ADC's bit, an encoder's count per telemetry period).
+        self._q_i = self._q_w = math.inf
         self._outliers = 0
         self._noise_blocks = 0
         #: Blocks learnt since the last :meth:`widen` (or reset).
@@ -258,8 +261,14 @@ class MotorEstimator:
         self._sv += voltage_v
         prev_i = self._prev_i
         if prev_i is not None:
-            self._di += (current_a - prev_i) ** 2
-            self._dw += (speed_rad_s - self._prev_w) ** 2
+            d_i = current_a - prev_i
+            d_w = speed_rad_s - self._prev_w
+            self._di += d_i * d_i
+            self._dw += d_w * d_w
+            if d_i != 0.0 and abs(d_i) < self._q_i:
+                self._q_i = abs(d_i)
+            if d_w != 0.0 and abs(d_w) < self._q_w:
+                self._q_w = abs(d_w)
         self._prev_i = current_a
         self._prev_w = speed_rad_s
         if t_s - self._t0 < self._block_end_s or n < self._block_min_samples:
@@ -287,18 +296,39 @@ class MotorEstimator:
             self._noise_blocks += 1
         var_i = self._var_i / n
         var_w = self._var_w / n
+        # A quantised sensor whose reading does not move (a standstill, a steady current) has
+        # zero differences, yet its mean is uncertain by its resolution.
+        q_i, q_w = self._q_i, self._q_w
+        if q_i < math.inf and var_i < q_i * q_i / (12.0 * n):
+            var_i = q_i * q_i / (12.0 * n)
+        if q_w < math.inf and var_w < q_w * q_w / (12.0 * n):
+            var_w = q_w * q_w / (12.0 * n)
         self._clear_block()
         self._predict(t_s)
-        # Errors in variables: a block whose regressors are mostly sensor noise (standstill)
-        # would only pull the estimates towards zero; it carries no information. Skip it.
+        # Errors in variables: a regressor whose mean is mostly sensor noise would only pull
+        # its parameter towards zero. A block where both are is skipped (a standstill); where
+        # one is, the block tells the other parameter alone, its own term counted as noise of
+        # the block (a rover held on a slope draws current at zero speed, and its encoder's
+        # odd count of creep had pulled Ke to half its value: a false Model B 31 %).
         z2 = c.excitation_sigma * c.excitation_sigma
-        if i_m * i_m < z2 * var_i and w_m * w_m < z2 * var_w:
+        excited_i = i_m * i_m > z2 * var_i
+        excited_w = w_m * w_m > z2 * var_w
+        if not (excited_i or excited_w):
             return False
         sigma_v = max(noise_v if noise_v is not None and math.isfinite(noise_v) else 0.0,
                       c.noise_floor_v)
         f = 1.0 if self._temperature_c is None else self.motor.resistance_factor(
             self._temperature_c)
+        var_v = sigma_v * sigma_v * (1.0 / n + self.config.model_error_fraction)
+        if not excited_i:
+            var_v += (self._r * f) ** 2 * (i_m * i_m + var_i)
+            i_m = 0.0
+        if not excited_w:
+            var_v += self._k * self._k * (w_m * w_m + var_w)
+            w_m = 0.0
         x0, x1 = i_m * f, w_m
+        # (The block's means and their variance stay as read for the fall fit, which weighs
+        # the blocks against the wheel's start in its own way.)
         self.block_var_v2 = sigma_v * sigma_v * (1.0 / n + self.config.model_error_fraction)
         self.block_resistance_factor = f
         e = v_m - self._r * x0 - self._k * x1
@@ -307,7 +337,7 @@ class MotorEstimator:
         # A block mean also carries what the quasi-static relation misses (transients,
         # quantisation), which does not average away: a part of the per-sample variance is
         # kept whatever the block length (with 1/n alone the filter was over-confident).
-        s = self.block_var_v2 + x0 * px0 + x1 * px1
+        s = var_v + x0 * px0 + x1 * px1
         if e * e > c.outlier_sigma * c.outlier_sigma * s:
             # A block the filter cannot explain (a short that switched inside it, a step):
             # not learnt from. Several in a row mean the motor changed: re-learn it.

@@ -63,6 +63,7 @@ class ReferenceDetector:
         self._t_last = -math.inf
         self._last_frame: tuple[float, float, float, float] | None = None
         self._calibrating = True
+        self._moving_s = 0.0
         self._verdict: WheelVerdict | None = None
         self._restart_tests()
         self._clear_block()
@@ -238,8 +239,11 @@ class ReferenceDetector:
         else:
             self._learn_baseline(voltage_v, i_a, w, r_b, k_b, noise)
         self._n += 1
+        if self._calibrating and abs(w) >= c.excitation_speed_rel * c.motor.no_load_speed_rad_s:
+            self._moving_s += dt
         if self._calibrating and (
             t_s - self._t_first >= c.calibration_s and self._n >= c.calibration_min_samples
+            and self._moving_s >= c.calibration_s
         ):
             self._calibrating = False
         # 5. Verdict.
@@ -297,10 +301,21 @@ class ReferenceDetector:
         self._clear_block()
         p00, p11, p22 = self._p00, self._p11, self._p22
         p01, p02, p12 = self._p01, self._p02, self._p12
+        # A regressor within a sensor's offset of zero tells its parameter nothing: it still
+        # predicts, but the block does not learn that parameter, and the prediction's
+        # uncertainty counts as noise.
+        m = c.motor
+        unexcited = 0.0
+        if abs(bi) < c.excitation_current_rel * m.rated_current_a:
+            unexcited += bi * bi * p00
+            bi = 0.0
+        if abs(bw) < c.excitation_speed_rel * m.no_load_speed_rad_s:
+            unexcited += bw * bw * p11
+            bw = 0.0
         bx0 = p00 * bi + p01 * bw + p02
         bx1 = p01 * bi + p11 * bw + p12
         bx2 = p02 * bi + p12 * bw + p22
-        b_var = noise / n_b + bi * bx0 + bw * bx1 + bx2
+        b_var = noise / n_b + unexcited + bi * bx0 + bw * bx1 + bx2
         b_lim = c.clip_sigma * math.sqrt(b_var)
         be = be if -b_lim < be < b_lim else (b_lim if be > 0 else -b_lim)
         k0 = bx0 / b_var

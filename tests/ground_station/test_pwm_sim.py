@@ -1,0 +1,92 @@
+"""Logs from a second simulator written apart from this project (``tools/pwm_rover_sim.py``: a
+PWM H-bridge on a sagging battery, a quantised encoder of 512 counts per wheel turn, current
+sensors with offsets and a 10-12-bit ADC, gearbox Coulomb friction), replayed as a user would.
+
+These are the sensors of a real rover. Standing still, they read offsets and single encoder
+counts; the detector and the estimate learnt from that (R from the offsets, Ke pulled down by
+the odd count of creep on a slope) and alarmed as the rover stood or set off."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+from ground_station.cli_replay import replay
+from ground_station.motor_file import fdi_config
+from protocols.alerts import AlertKind, AlertRecord, AlertState
+
+pytestmark = pytest.mark.slow
+
+TOOL = Path(__file__).resolve().parents[2] / "tools" / "pwm_rover_sim.py"
+
+
+def _tool() -> ModuleType:
+    tools = str(TOOL.parent)
+    if tools not in sys.path:
+        sys.path.insert(0, tools)  # it scores with tools/independent_sim.py
+    spec = importlib.util.spec_from_file_location("pwm_rover_sim", TOOL)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["pwm_rover_sim"] = module  # its dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+#: The scenarios the tests replay, per motor set; each set is simulated in one batch.
+SCENARIOS = {"table1": ("healthy_cold_climb", "healthy_200hz", "b20_poweron_w1"),
+             "v24": ("healthy_cold_climb", "healthy_rough")}
+Logs = dict[tuple[str, str], tuple[dict, Path | None]]
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory: pytest.TempPathFactory) -> Logs:
+    """(scenario, motor set) -> (its manifest entry, the rover's motor file or None)."""
+    sim = _tool()
+    out: Logs = {}
+    for motor_set, names in SCENARIOS.items():
+        where = tmp_path_factory.mktemp(motor_set)
+        scenarios = [s for s in sim.scenarios() if s.name in names]
+        motor = None
+        if motor_set != "table1":
+            motor = where / "motor.toml"
+            motor.write_text(sim.MOTOR_SETS[motor_set].motor_toml())
+        for entry in sim.generate(scenarios, motor_set, where, "blf", False, sim.Encoder()):
+            out[entry["name"], motor_set] = (entry, motor)
+    return out
+
+
+def _replayed(logs: Logs, name: str,
+              motor_set: str) -> tuple[list[AlertRecord], dict]:
+    """The short-circuit alerts of scenario ``name`` on ``motor_set``, replayed with that
+    rover's motor file (none for Table I), and the scenario's manifest entry."""
+    entry, motor = logs[name, motor_set]
+    result = replay(Path(entry["file"]), config=fdi_config(motor) if motor else None)
+    return [r for r in result.alerts if r.kind is AlertKind.SHORT_CIRCUIT], entry
+
+
+@pytest.mark.parametrize(("name", "motor_set"), [
+    ("healthy_cold_climb", "table1"),  # held on a slope at -11 C: current at zero speed
+    ("healthy_cold_climb", "v24"),
+    ("healthy_rough", "v24"),  # 10-bit current ADC: the offset reads as a steady 12-23 mA
+    ("healthy_200hz", "table1"),  # one encoder count is 2.45 rad/s at 200 Hz
+])
+def test_a_healthy_rover_with_real_sensors_raises_no_short(
+        logs: Logs, name: str, motor_set: str) -> None:
+    shorts, _ = _replayed(logs, name, motor_set)
+    assert shorts == []
+
+
+def test_a_model_b_short_from_power_on_is_sized_and_the_other_wheels_stay_quiet(
+        logs: Logs) -> None:
+    # Wheel 1 with a Model B 20 % short from power-on; the rover stops for 5 s and turns
+    # again, where wheels 2 and 4 had been confirmed B 0.02 after the stop.
+    shorts, entry = _replayed(logs, "b20_poweron_w1", "table1")
+    assert {r.wheel for r in shorts} == {1}
+    first = next(r for r in shorts if r.state is AlertState.CONFIRMED)
+    assert first.model == "B"
+    assert first.ratio is not None and abs(first.ratio - 0.2) <= 0.05
+    assert first.t - entry["epoch"] - entry["first_motion_s"] <= 5.0

@@ -1,0 +1,68 @@
+"""A standing rover's sensors read offsets and quantisation steps, not a motor: neither the
+detector's baseline nor the parameter estimate may learn R or Ke from them.
+
+Numbers from ``tools/pwm_rover_sim.py`` (see ``test_pwm_sim.py``): a 512-count wheel encoder
+reads 1.23 rad/s per count at 100 Hz, a 10-bit current ADC 11.7 mA per bit."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ground_station.detector import DetectorConfig, WheelDetector, WheelStatus
+from ground_station.estimator import MotorEstimator
+from protocols.motor import TABLE_I, NominalMotor
+
+COUNT_RAD_S = 2 * np.pi / 512 * 100  # one encoder count per 10 ms
+ADC_A = 12.0 / 1024
+
+
+def test_an_encoder_count_of_creep_on_a_slope_does_not_pull_ke_down() -> None:
+    # Held on a slope: the speed loop draws 86 mA at zero speed (V = R I), and the wheel
+    # creeps back by one encoder count every 0.37 s.
+    est = MotorEstimator(TABLE_I)
+    rng = np.random.default_rng(3)
+    r_ohm = 3.5  # a cold winding
+    for k in range(2000):
+        t = 0.01 * k
+        current = 0.086 + rng.normal(0.0, 0.002)
+        speed = -COUNT_RAD_S if k % 37 == 36 else 0.0
+        est.update(t, current, speed, r_ohm * current + rng.normal(0.0, 0.02), 0.03)
+    e = est.estimate
+    assert abs(e.resistance_ohm - r_ohm) < 0.05 * r_ohm
+    # Ke is not seen at zero speed: it keeps its prior (a count every 0.37 s read as motion
+    # had pulled it to 0.17, a Model B 31 % on a healthy wheel).
+    assert abs(e.emf_constant_v_s_rad - TABLE_I.emf_constant_v_s_rad) < 0.02
+
+
+def _standing_then_driving(det: WheelDetector, motor: NominalMotor) -> list[WheelStatus]:
+    """3 s standing (a 10-bit current offset of one or two bits, 0.109 V of voltage offset),
+    0.4 s of breakaway current at zero speed, then driving at 12 rad/s."""
+    rng = np.random.default_rng(5)
+    statuses = []
+    r, ke = motor.resistance_ohm * 1.03, motor.emf_constant_v_s_rad
+    for k in range(1000):
+        t = 0.01 * k
+        if t < 3.0:
+            current, speed, voltage = ADC_A * (1 + (k % 3 == 0)), 0.0, 0.109
+        elif t < 3.4:
+            current = ADC_A * round(1.5 * (t - 3.0) / 0.4 / ADC_A)
+            speed, voltage = 0.0, r * current
+        else:
+            current = ADC_A * round((0.4 + rng.normal(0.0, 0.02)) / ADC_A)
+            speed = COUNT_RAD_S * round(12.0 / COUNT_RAD_S + rng.uniform(-0.5, 0.5))
+            voltage = r * current + ke * 12.0 + rng.normal(0.0, 0.01)
+        statuses.append(det.update(t, current, speed, voltage).status)
+    return statuses
+
+
+def test_a_baseline_learnt_standing_does_not_alarm_as_the_rover_sets_off() -> None:
+    motor = NominalMotor(resistance_ohm=5.0, emf_constant_v_s_rad=0.8,
+                         torque_constant_nm_a=0.8, rated_current_a=1.5, supply_voltage_v=24.0)
+    det = WheelDetector(DetectorConfig(motor=motor))
+    statuses = _standing_then_driving(det, motor)
+    assert WheelStatus.FAULT not in statuses
+    assert WheelStatus.SUSPECT not in statuses
+    # It calibrates on 2 s of turning, not on the standstill: still calibrating 1.5 s after
+    # the rover set off, testing 2.5 s after.
+    assert statuses[int(4.9 / 0.01)] is WheelStatus.CALIBRATING
+    assert statuses[int(5.9 / 0.01)] is not WheelStatus.CALIBRATING
