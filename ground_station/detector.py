@@ -12,9 +12,12 @@ steps in plain Python are the tests' oracle, ``tests/ground_station/reference_de
 
 1. **Baseline.** A Kalman filter over ``theta = [R, Ke, c]`` (``c`` a voltage offset: brush
    drop, sensor bias) with regressor ``x = [I, w, 1]`` and measurement ``V``. It starts at the
-   nominal motor with a wide prior and learns the real motor during the first
-   ``calibration_s`` of data (a cold winding has a lower R, a unit from another rover other
-   constants). After that its process noise allows only slow, bounded-rate drift (heating), and
+   nominal motor with a wide prior and learns the real motor during its calibration: at
+   least ``calibration_s`` of data, of which ``calibration_s`` with the wheel turning (a cold
+   winding has a lower R, a unit from another rover other constants; a standstill shows neither
+   Ke nor a turning encoder's noise). It learns R and Ke only from block means above a sensor
+   offset's reach (``excitation_current_rel``, ``excitation_speed_rel``). After that its
+   process noise allows only slow, bounded-rate drift (heating), and
    it is frozen whenever a sequential test is above ``gate_fraction`` of its threshold, so it
    cannot learn a short. The parameter uncertainty grows with telemetry time (also across
    gaps), capped at the prior.
@@ -81,11 +84,14 @@ class DetectorConfig:
 
     #: The nominal motor (``protocols.motor``; Table I unless a motor file says otherwise).
     motor: NominalMotor = field(default_factory=NominalMotor)
-    #: Telemetry seconds of (assumed healthy) data used to learn the baseline before testing,
-    #: of which as many again with the wheel turning (``excitation_speed_rel``): a motor at a
-    #: standstill shows neither Ke nor the noise a turning encoder adds, and a detector that
-    #: calibrated there alarmed as the rover set off (a 200 Hz rover whose encoder's count is
-    #: 2.5 rad/s, a 24 V rover's breakaway current against R learnt from sensor offsets).
+    #: Telemetry seconds of (assumed healthy) data used to learn the baseline before testing;
+    #: they must include this long with the wheel turning (smoothed speed above
+    #: ``excitation_speed_rel``; a gap does not count): a motor at a standstill shows neither
+    #: Ke nor the noise a turning encoder adds, and a detector that calibrated there alarmed as
+    #: the rover set off
+    #: (a 200 Hz rover whose encoder's count is 2.5 rad/s, a 24 V rover's breakaway current
+    #: against R learnt from sensor offsets). A wheel that never turns is never change-tested
+    #: (the parameter estimate still judges its R).
     calibration_s: float = 2.0
     calibration_min_samples: int = 50
     #: The least block-mean current and speed that tell the baseline R and Ke, relative to

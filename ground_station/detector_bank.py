@@ -714,11 +714,11 @@ def _learn_noise(p: FloatArray, s: FloatArray, e: float, e_c: float, dt: float, 
     s[S_E_PREV_V] = e
     if not frozen and (calibrating or xpx < noise):
         level = e_c * e_c - xpx
+        if calibrating and s[S_N_NOISE] >= 10.0 and level > 9.0 * s[S_NOISE_FAST_V2]:
+            level = 9.0 * s[S_NOISE_FAST_V2]
         floor = p[P_NOISE_FLOOR_V2]
         if level < floor:
             level = floor
-        if calibrating and s[S_N_NOISE] >= 10.0 and level > 9.0 * s[S_NOISE_FAST_V2]:
-            level = 9.0 * s[S_NOISE_FAST_V2]
         if calibrating:
             alpha = 1.0 / (s[S_N_NOISE] + 2.0) if s[S_N_SAMPLES] >= 10.0 else 0.0
         else:
@@ -887,6 +887,8 @@ def _sample(p: FloatArray, s: FloatArray, hb: FloatArray, t_s: float, current_a:
     e_c = _clip(e, lim)
     # 3. Noise.
     _learn_noise(p, s, e, e_c, dt, xpx, noise, lim, frozen, calibrating)
+    # (The previous samples' smoothed speed: one encoder count of creep is no turning.)
+    turning = abs(s[S_W_SMOOTH_RAD_S]) >= p[P_EXCITE_W_RAD_S]
     # 4. Sequential tests along the two fault signatures (previous samples' smoothing).
     i_s = s[S_I_SMOOTH_A]
     w_s = s[S_W_SMOOTH_RAD_S]
@@ -954,7 +956,7 @@ def _sample(p: FloatArray, s: FloatArray, hb: FloatArray, t_s: float, current_a:
         if code != OUTCOME_NEW:
             return code
     s[S_N_SAMPLES] += 1.0
-    if calibrating and abs(w) >= p[P_EXCITE_W_RAD_S]:
+    if calibrating and turning and dt <= max_gap:
         s[S_MOVING_S] += dt
     if calibrating and (t_s - s[S_T_FIRST_S] >= p[P_CALIBRATION_S]
                         and s[S_N_SAMPLES] >= p[P_CALIBRATION_MIN_SAMPLES]

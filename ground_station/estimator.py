@@ -297,12 +297,13 @@ class MotorEstimator:
         var_i = self._var_i / n
         var_w = self._var_w / n
         # A quantised sensor whose reading does not move (a standstill, a steady current) has
-        # zero differences, yet its mean is uncertain by its resolution.
+        # zero differences, yet its mean is uncertain by its resolution: the same rounding
+        # on every sample, which no block length averages away (q^2 / 12).
         q_i, q_w = self._q_i, self._q_w
-        if q_i < math.inf and var_i < q_i * q_i / (12.0 * n):
-            var_i = q_i * q_i / (12.0 * n)
-        if q_w < math.inf and var_w < q_w * q_w / (12.0 * n):
-            var_w = q_w * q_w / (12.0 * n)
+        if q_i < math.inf and var_i < q_i * q_i / 12.0:
+            var_i = q_i * q_i / 12.0
+        if q_w < math.inf and var_w < q_w * q_w / 12.0:
+            var_w = q_w * q_w / 12.0
         self._clear_block()
         self._predict(t_s)
         # Errors in variables: a regressor whose mean is mostly sensor noise would only pull

@@ -187,6 +187,8 @@ class ReferenceDetector:
         e_c = e if -lim < e < lim else (lim if e > 0 else -lim)
         # 3. Noise: fast estimate from first differences (always), slow level (while healthy).
         self._learn_noise(e, e_c, dt, xpx, noise, lim, frozen)
+        # (The previous samples' smoothed speed: one encoder count of creep is no turning.)
+        turning = abs(self._w_smooth) >= c.excitation_speed_rel * c.motor.no_load_speed_rad_s
         # 4. Sequential tests along the two fault signatures. The signatures use the smoothed
         # regressors of the *previous* samples: the innovation carries this sample's current and
         # speed noise (-R n_I - Ke n_w), and a signature built from the same noisy values would
@@ -239,7 +241,7 @@ class ReferenceDetector:
         else:
             self._learn_baseline(voltage_v, i_a, w, r_b, k_b, noise)
         self._n += 1
-        if self._calibrating and abs(w) >= c.excitation_speed_rel * c.motor.no_load_speed_rad_s:
+        if self._calibrating and turning and dt <= c.max_gap_s:
             self._moving_s += dt
         if self._calibrating and (
             t_s - self._t_first >= c.calibration_s and self._n >= c.calibration_min_samples
@@ -357,14 +359,14 @@ class ReferenceDetector:
         # it inflated the noise estimate tenfold for tens of seconds and hid real shorts.
         if not frozen and (self._calibrating or xpx < noise):
             level = e_c * e_c - xpx
-            floor = c.noise_floor_v * c.noise_floor_v
-            if level < floor:
-                level = floor
             if self._calibrating and self._n_noise >= 10 and level > 9.0 * self._noise_fast:
                 # A short present while the baseline is learnt is a step, not noise: the
                 # differences' estimate, which a step cannot inflate, bounds the level (a
                 # 30 % short in the first second had made the noise 5 V and every test blind).
                 level = 9.0 * self._noise_fast
+            floor = c.noise_floor_v * c.noise_floor_v
+            if level < floor:
+                level = floor
             if self._calibrating:
                 alpha = 1.0 / (self._n_noise + 2) if self._n >= 10 else 0.0
             else:

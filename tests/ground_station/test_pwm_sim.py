@@ -86,7 +86,9 @@ def test_a_model_b_short_from_power_on_is_sized_and_the_other_wheels_stay_quiet(
     # again, where wheels 2 and 4 had been confirmed B 0.02 after the stop.
     shorts, entry = _replayed(logs, "b20_poweron_w1", "table1")
     assert {r.wheel for r in shorts} == {1}
-    first = next(r for r in shorts if r.state is AlertState.CONFIRMED)
+    confirmed = [r for r in shorts if r.state is AlertState.CONFIRMED]
+    assert confirmed
+    first = confirmed[0]
     assert first.model == "B"
     assert first.ratio is not None and abs(first.ratio - 0.2) <= 0.05
     assert first.t - entry["epoch"] - entry["first_motion_s"] <= 5.0

@@ -66,3 +66,60 @@ def test_a_baseline_learnt_standing_does_not_alarm_as_the_rover_sets_off() -> No
     # the rover set off, testing 2.5 s after.
     assert statuses[int(4.9 / 0.01)] is WheelStatus.CALIBRATING
     assert statuses[int(5.9 / 0.01)] is not WheelStatus.CALIBRATING
+
+
+def _drive(det: WheelDetector, t0: float, seconds: float, rng: np.random.Generator,
+           statuses: list[WheelStatus]) -> float:
+    """Healthy driving at about 12 rad/s on Table I from ``t0``; returns the end time."""
+    n = int(seconds / 0.01)
+    for k in range(n):
+        t = t0 + 0.01 * k
+        current = 0.4 + 0.1 * np.sin(0.5 * t) + rng.normal(0.0, 0.005)
+        speed = 12.0 + rng.normal(0.0, 0.05)
+        voltage = 4.0 * current + 0.35 * speed + rng.normal(0.0, 0.01)
+        statuses.append(det.update(t, current, speed, voltage).status)
+    return t0 + 0.01 * n
+
+
+def test_minutes_of_standing_before_the_first_motion_teach_no_noise() -> None:
+    # 300 s parked with a steady one-bit current reading, then a healthy drive: the detector
+    # calibrates through the whole standstill, and its noise level, averaged over 30,000 still
+    # samples and capped by the differences' estimate, must not fall below the sensors' floor
+    # (the floor now comes after that cap).
+    det = WheelDetector()
+    for k in range(30000):
+        det.update(0.01 * k, ADC_A, 0.0, 0.004)
+    statuses: list[WheelStatus] = []
+    _drive(det, 300.0, 30.0, np.random.default_rng(7), statuses)
+    assert WheelStatus.FAULT not in statuses and WheelStatus.SUSPECT not in statuses
+    assert statuses[-1] is WheelStatus.HEALTHY
+
+
+def test_a_telemetry_gap_does_not_count_as_turning() -> None:
+    # 10 s standing, 3 s without telemetry, then the wheel turns: the gap's 3 s are no
+    # calibration on a turning wheel.
+    det = WheelDetector()
+    for k in range(1000):
+        det.update(0.01 * k, ADC_A, 0.0, 0.004)
+    statuses: list[WheelStatus] = []
+    _drive(det, 13.0, 1.0, np.random.default_rng(8), statuses)
+    assert statuses[-1] is WheelStatus.CALIBRATING
+    _drive(det, 14.0, 2.0, np.random.default_rng(9), statuses)
+    assert statuses[-1] is WheelStatus.HEALTHY
+
+
+def test_a_steady_one_bit_current_at_a_standstill_does_not_teach_r() -> None:
+    # After 10 s of driving, 120 s parked: the current ADC reads one bit (11.7 mA) throughout,
+    # the voltage its sensor's 0.109 V offset. A steady reading is as uncertain as its bit on
+    # every sample (q^2 / 12, not q^2 / 12 n); taken for a measured current, it pulled R from
+    # 4.0 to 9.3 ohm.
+    est = MotorEstimator(TABLE_I)
+    rng = np.random.default_rng(11)
+    for k in range(1000):
+        t = 0.01 * k
+        current = ADC_A * round((0.4 + 0.1 * np.sin(0.5 * t) + rng.normal(0.0, 0.005)) / ADC_A)
+        speed = 12.0 + rng.normal(0.0, 0.05)
+        est.update(t, current, speed, 4.0 * current + 0.35 * speed + rng.normal(0.0, 0.01), 0.02)
+    for k in range(12000):
+        est.update(10.0 + 0.01 * k, ADC_A, 0.0, 0.109, 0.02)
+    assert abs(est.estimate.resistance_ohm - 4.0) < 0.2
