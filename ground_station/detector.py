@@ -88,10 +88,9 @@ class DetectorConfig:
     #: they must include this long with the wheel turning (smoothed speed above
     #: ``excitation_speed_rel``; a gap does not count): a motor at a standstill shows neither
     #: Ke nor the noise a turning encoder adds, and a detector that calibrated there alarmed as
-    #: the rover set off
-    #: (a 200 Hz rover whose encoder's count is 2.5 rad/s, a 24 V rover's breakaway current
-    #: against R learnt from sensor offsets). A wheel that never turns is never change-tested
-    #: (the parameter estimate still judges its R).
+    #: the rover set off (a 200 Hz rover whose encoder's count is 2.5 rad/s, a 24 V rover's
+    #: breakaway current against R learnt from sensor offsets). A wheel that never turns is
+    #: never change-tested (the parameter estimate still judges its R).
     calibration_s: float = 2.0
     calibration_min_samples: int = 50
     #: The least block-mean current and speed that tell the baseline R and Ke, relative to

@@ -115,8 +115,8 @@ P_CALIBRATION_S = 25
 P_CALIBRATION_MIN_SAMPLES = 26
 P_MAX_RATIO = 27
 P_MAX_RATIO_RATE_PER_S = 28
-#: the least block-mean current (A) and speed (rad/s) that excite the baseline, and the least
-#: sample speed (rad/s) that counts as driving for the calibration
+#: the least block-mean current (A) and speed (rad/s) that excite the baseline; the speed is
+#: also the least smoothed speed that counts as turning for the calibration
 P_EXCITE_I_A = 29
 P_EXCITE_W_RAD_S = 30
 N_PARAMS = 31
@@ -187,9 +187,9 @@ S_FIT_RATIO_B = 45
 S_FIT_LOG_ODDS = 46
 #: 1.0 once the channel has a verdict
 S_HAS_VERDICT = 47
-#: the change fit's 18 moment sums (see ChangeFit.accumulate), S_MOM .. S_MOM + 17
-#: telemetry seconds of driving seen while calibrating
+#: telemetry seconds with the wheel turning seen while calibrating
 S_MOVING_S = 48
+#: the change fit's 18 moment sums (see ChangeFit.accumulate), S_MOM .. S_MOM + 17
 S_MOM = 49
 N_MOM = 18
 #: the latest verdict, N_VERDICT fields V_* from S_VERDICT on
@@ -887,11 +887,11 @@ def _sample(p: FloatArray, s: FloatArray, hb: FloatArray, t_s: float, current_a:
     e_c = _clip(e, lim)
     # 3. Noise.
     _learn_noise(p, s, e, e_c, dt, xpx, noise, lim, frozen, calibrating)
-    # (The previous samples' smoothed speed: one encoder count of creep is no turning.)
-    turning = abs(s[S_W_SMOOTH_RAD_S]) >= p[P_EXCITE_W_RAD_S]
     # 4. Sequential tests along the two fault signatures (previous samples' smoothing).
     i_s = s[S_I_SMOOTH_A]
     w_s = s[S_W_SMOOTH_RAD_S]
+    # (By that smoothed speed too: one encoder count of creep is no turning.)
+    turning = abs(w_s) >= p[P_EXCITE_W_RAD_S]
     if not calibrating:
         g_a = -p[P_DESIGN_RATIO_A] * r_b * i_s
         g_b = -p[P_DESIGN_RATIO_B] * (r_b * i_s + 2.0 * k_b * w_s)

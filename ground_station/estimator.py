@@ -320,7 +320,9 @@ class MotorEstimator:
                       c.noise_floor_v)
         f = 1.0 if self._temperature_c is None else self.motor.resistance_factor(
             self._temperature_c)
-        var_v = sigma_v * sigma_v * (1.0 / n + self.config.model_error_fraction)
+        # (The block's means and this variance stay as read for the fall fit, which weighs the
+        # blocks against the wheel's start in its own way.)
+        self.block_var_v2 = var_v = sigma_v * sigma_v * (1.0 / n + c.model_error_fraction)
         if not excited_i:
             var_v += (self._r * f) ** 2 * (i_m * i_m + var_i)
             i_m = 0.0
@@ -328,9 +330,6 @@ class MotorEstimator:
             var_v += self._k * self._k * (w_m * w_m + var_w)
             w_m = 0.0
         x0, x1 = i_m * f, w_m
-        # (The block's means and their variance stay as read for the fall fit, which weighs
-        # the blocks against the wheel's start in its own way.)
-        self.block_var_v2 = sigma_v * sigma_v * (1.0 / n + self.config.model_error_fraction)
         self.block_resistance_factor = f
         e = v_m - self._r * x0 - self._k * x1
         px0 = self._prr * x0 + self._prk * x1

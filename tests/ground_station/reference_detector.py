@@ -187,13 +187,13 @@ class ReferenceDetector:
         e_c = e if -lim < e < lim else (lim if e > 0 else -lim)
         # 3. Noise: fast estimate from first differences (always), slow level (while healthy).
         self._learn_noise(e, e_c, dt, xpx, noise, lim, frozen)
-        # (The previous samples' smoothed speed: one encoder count of creep is no turning.)
-        turning = abs(self._w_smooth) >= c.excitation_speed_rel * c.motor.no_load_speed_rad_s
         # 4. Sequential tests along the two fault signatures. The signatures use the smoothed
         # regressors of the *previous* samples: the innovation carries this sample's current and
         # speed noise (-R n_I - Ke n_w), and a signature built from the same noisy values would
         # correlate with it and drift the tests upwards where the signal is small (standstill).
         i_s, w_s = self._i_smooth, self._w_smooth
+        # (By that smoothed speed too: one encoder count of creep is no turning.)
+        turning = abs(w_s) >= c.excitation_speed_rel * c.motor.no_load_speed_rad_s
         if not self._calibrating:
             g_a = -c.design_ratio_a * r_b * i_s
             g_b = -c.design_ratio_b * (r_b * i_s + 2.0 * k_b * w_s)

@@ -5,32 +5,19 @@ project's own twin did not show wrong."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
-from types import ModuleType
 
 import pytest
+from tools_loader import load_tool
 
 from ground_station.cli_replay import replay
 from protocols.alerts import AlertKind, AlertRecord, AlertState
 
 pytestmark = pytest.mark.slow
 
-TOOL = Path(__file__).resolve().parents[2] / "tools" / "independent_sim.py"
-
-
-def _tool() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("independent_sim", TOOL)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["independent_sim"] = module  # its dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
-
 
 def _replayed(name: str, tmp_path: Path) -> tuple[list[AlertRecord], float, object]:
-    sim = _tool()
+    sim = load_tool("independent_sim")
     scenario = next(s for s in sim.scenarios() if s.name == name)
     entry = sim.generate(scenario, tmp_path, "blf", sim.Encoder())
     result = replay(Path(entry["file"]))
@@ -43,7 +30,7 @@ def _replayed_with_motor(name: str, motor_set: str, tmp_path: Path) -> list[Aler
     that rover's motor file."""
     from ground_station.motor_file import fdi_config
 
-    sim = _tool()
+    sim = load_tool("independent_sim")
     motor_def = sim.MOTOR_SETS[motor_set]
     scenario = next(s for s in sim.scenarios() if s.name == name)
     entry = sim.generate(scenario, tmp_path, "blf", sim.Encoder(), motor_def)

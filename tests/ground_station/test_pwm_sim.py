@@ -8,32 +8,16 @@ the odd count of creep on a slope) and alarmed as the rover stood or set off."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
-from types import ModuleType
 
 import pytest
+from tools_loader import load_tool
 
 from ground_station.cli_replay import replay
 from ground_station.motor_file import fdi_config
 from protocols.alerts import AlertKind, AlertRecord, AlertState
 
 pytestmark = pytest.mark.slow
-
-TOOL = Path(__file__).resolve().parents[2] / "tools" / "pwm_rover_sim.py"
-
-
-def _tool() -> ModuleType:
-    tools = str(TOOL.parent)
-    if tools not in sys.path:
-        sys.path.insert(0, tools)  # it scores with tools/independent_sim.py
-    spec = importlib.util.spec_from_file_location("pwm_rover_sim", TOOL)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["pwm_rover_sim"] = module  # its dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
 
 
 #: The scenarios the tests replay, per motor set; each set is simulated in one batch.
@@ -45,7 +29,7 @@ Logs = dict[tuple[str, str], tuple[dict, Path | None]]
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory: pytest.TempPathFactory) -> Logs:
     """(scenario, motor set) -> (its manifest entry, the rover's motor file or None)."""
-    sim = _tool()
+    sim = load_tool("pwm_rover_sim")
     out: Logs = {}
     for motor_set, names in SCENARIOS.items():
         where = tmp_path_factory.mktemp(motor_set)

@@ -81,14 +81,19 @@ def _drive(det: WheelDetector, t0: float, seconds: float, rng: np.random.Generat
     return t0 + 0.01 * n
 
 
+def _park(det: WheelDetector, seconds: float) -> None:
+    """Standing from t = 0: a steady one-bit current reading, 4 mV of voltage offset."""
+    for k in range(int(seconds / 0.01)):
+        det.update(0.01 * k, ADC_A, 0.0, 0.004)
+
+
 def test_minutes_of_standing_before_the_first_motion_teach_no_noise() -> None:
     # 300 s parked with a steady one-bit current reading, then a healthy drive: the detector
     # calibrates through the whole standstill, and its noise level, averaged over 30,000 still
     # samples and capped by the differences' estimate, must not fall below the sensors' floor
     # (the floor now comes after that cap).
     det = WheelDetector()
-    for k in range(30000):
-        det.update(0.01 * k, ADC_A, 0.0, 0.004)
+    _park(det, 300.0)
     statuses: list[WheelStatus] = []
     _drive(det, 300.0, 30.0, np.random.default_rng(7), statuses)
     assert WheelStatus.FAULT not in statuses and WheelStatus.SUSPECT not in statuses
@@ -99,8 +104,7 @@ def test_a_telemetry_gap_does_not_count_as_turning() -> None:
     # 10 s standing, 3 s without telemetry, then the wheel turns: the gap's 3 s are no
     # calibration on a turning wheel.
     det = WheelDetector()
-    for k in range(1000):
-        det.update(0.01 * k, ADC_A, 0.0, 0.004)
+    _park(det, 10.0)
     statuses: list[WheelStatus] = []
     _drive(det, 13.0, 1.0, np.random.default_rng(8), statuses)
     assert statuses[-1] is WheelStatus.CALIBRATING
