@@ -189,8 +189,11 @@ S_FIT_LOG_ODDS = 46
 S_HAS_VERDICT = 47
 #: telemetry seconds with the wheel turning seen while calibrating
 S_MOVING_S = 48
+#: the block's sums of k * current (A) and k * speed (rad/s), k its sample's index from 0
+S_BLOCK_KI_SUM_A = 49
+S_BLOCK_KW_SUM_RAD_S = 50
 #: the change fit's 18 moment sums (see ChangeFit.accumulate), S_MOM .. S_MOM + 17
-S_MOM = 49
+S_MOM = 51
 N_MOM = 18
 #: the latest verdict, N_VERDICT fields V_* from S_VERDICT on
 S_VERDICT = S_MOM + N_MOM
@@ -349,6 +352,8 @@ def _clear_block(s: FloatArray) -> None:
     s[S_BLOCK_V_SUM_V] = 0.0
     s[S_BLOCK_I_SUM_A] = 0.0
     s[S_BLOCK_W_SUM_RAD_S] = 0.0
+    s[S_BLOCK_KI_SUM_A] = 0.0
+    s[S_BLOCK_KW_SUM_RAD_S] = 0.0
 
 
 @_njit
@@ -739,6 +744,8 @@ def _learn_baseline(p: FloatArray, s: FloatArray, voltage_v: float, current_a: f
     """WheelDetector._learn_baseline; returns OUTCOME_NEW or the original's error code."""
     if s[S_BLOCK_N] == 0.0:
         s[S_BLOCK_T0_S] = s[S_T_LAST_S]
+    s[S_BLOCK_KI_SUM_A] += s[S_BLOCK_N] * current_a
+    s[S_BLOCK_KW_SUM_RAD_S] += s[S_BLOCK_N] * speed_rad_s
     s[S_BLOCK_N] += 1.0
     s[S_BLOCK_V_SUM_V] += voltage_v
     s[S_BLOCK_I_SUM_A] += current_a
@@ -749,6 +756,16 @@ def _learn_baseline(p: FloatArray, s: FloatArray, voltage_v: float, current_a: f
     bi = s[S_BLOCK_I_SUM_A] / n_b
     bw = s[S_BLOCK_W_SUM_RAD_S] / n_b
     be = s[S_BLOCK_V_SUM_V] / n_b - r_b * bi - k_b * bw - s[S_THETA_C_V]
+    # Sensor timing: a speed that is a count difference over the last telemetry period lags
+    # by half a period, and channels sampled apart differ by up to one; so a block whose
+    # current or speed changes reads biased by up to half a sample's change of each term
+    # (the change per sample: the block's least-squares slope, which a quantised reading's
+    # noise barely moves).
+    k_mid = 0.5 * (n_b - 1.0)
+    k_ss = n_b * (n_b * n_b - 1.0) / 12.0
+    lag_i = 0.5 * r_b * (s[S_BLOCK_KI_SUM_A] - k_mid * s[S_BLOCK_I_SUM_A]) / k_ss
+    lag_w = 0.5 * k_b * (s[S_BLOCK_KW_SUM_RAD_S] - k_mid * s[S_BLOCK_W_SUM_RAD_S]) / k_ss
+    timing = lag_i * lag_i + lag_w * lag_w
     _clear_block(s)
     p00 = s[S_P00]
     p11 = s[S_P11]
@@ -769,7 +786,7 @@ def _learn_baseline(p: FloatArray, s: FloatArray, voltage_v: float, current_a: f
     bx0 = p00 * bi + p01 * bw + p02
     bx1 = p01 * bi + p11 * bw + p12
     bx2 = p02 * bi + p12 * bw + p22
-    b_var = noise / n_b + unexcited + bi * bx0 + bw * bx1 + bx2
+    b_var = noise / n_b + unexcited + timing + bi * bx0 + bw * bx1 + bx2
     if b_var < 0.0:
         return OUTCOME_DOMAIN_ERROR
     b_lim = p[P_CLIP_SIGMA] * math.sqrt(b_var)
@@ -873,14 +890,21 @@ def _sample(p: FloatArray, s: FloatArray, hb: FloatArray, t_s: float, current_a:
     lvl = s[S_NOISE_LVL_V2]
     fast = s[S_NOISE_FAST_V2]
     noise = lvl if lvl > fast else fast
-    # 3b. Lag-one correlation inflates the effective variance.
+    # 3b. Lag-one correlation inflates the effective variance; a negative one deflates what
+    # the tests see (a quantised encoder's errors telescope in a sum).
+    deflation = 1.0
     if lvl > 0.0:
         rho = s[S_COV1_V2] / lvl
         if rho > 0.0:
             max_infl = p[P_MAX_INFLATION]
             infl = (1.0 + rho) / (1.0 - rho) if rho < 0.99 else max_infl
             noise *= infl if infl < max_infl else max_infl
+        elif rho < 0.0:
+            deflation = (1.0 + rho) / (1.0 - rho) if rho > -0.99 else 0.0
+            if deflation < 1.0 / p[P_MAX_INFLATION]:
+                deflation = 1.0 / p[P_MAX_INFLATION]
     s_test = noise + p[P_MARGIN2] * xpx
+    s_sum = noise * deflation + p[P_MARGIN2] * xpx
     if s_test < 0.0:
         return OUTCOME_DOMAIN_ERROR
     lim = p[P_CLIP_SIGMA] * math.sqrt(s_test)
@@ -897,11 +921,11 @@ def _sample(p: FloatArray, s: FloatArray, hb: FloatArray, t_s: float, current_a:
         g_b = -p[P_DESIGN_RATIO_B] * (r_b * i_s + 2.0 * k_b * w_s)
         if noise < 0.0:
             return OUTCOME_DOMAIN_ERROR
-        allow = p[P_BIAS_ALLOWANCE_SIGMA] * math.sqrt(noise)
-        if s_test == 0.0:
+        allow = p[P_BIAS_ALLOWANCE_SIGMA] * math.sqrt(noise * deflation)
+        if s_sum == 0.0:
             return OUTCOME_ZERO_DIVISION
-        s_a = s[S_CUSUM_A] + (g_a * e_c - 0.5 * g_a * g_a - abs(g_a) * allow) / s_test
-        s_b = s[S_CUSUM_B] + (g_b * e_c - 0.5 * g_b * g_b - abs(g_b) * allow) / s_test
+        s_a = s[S_CUSUM_A] + (g_a * e_c - 0.5 * g_a * g_a - abs(g_a) * allow) / s_sum
+        s_b = s[S_CUSUM_B] + (g_b * e_c - 0.5 * g_b * g_b - abs(g_b) * allow) / s_sum
         cap = p[P_CUSUM_CAP]
         s_a = 0.0 if s_a < 0.0 else (cap if s_a > cap else s_a)
         s_b = 0.0 if s_b < 0.0 else (cap if s_b > cap else s_b)

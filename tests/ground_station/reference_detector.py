@@ -84,6 +84,7 @@ class ReferenceDetector:
         self._b_n = 0
         self._b_t0 = -math.inf
         self._b_v = self._b_i = self._b_w = 0.0
+        self._b_ki = self._b_kw = 0.0
 
     def _clear_sums(self) -> None:
         self._fit.clear()
@@ -177,12 +178,21 @@ class ReferenceDetector:
         xpx = i_a * px0 + w * px1 + px2
         noise = self._noise_lvl if self._noise_lvl > self._noise_fast else self._noise_fast
         # 3b. Lag-one correlation inflates the effective variance (long-run variance of AR(1)).
+        # A negative one deflates what the tests, which add samples up, see: a quantised
+        # encoder's count difference carries each count's fraction over to the next sample,
+        # so its errors telescope in a sum (rho near -0.5); the per-sample noise stays as is.
+        deflation = 1.0
         if self._noise_lvl > 0.0:
             rho = self._cov1 / self._noise_lvl
             if rho > 0.0:
                 infl = (1.0 + rho) / (1.0 - rho) if rho < 0.99 else c.max_inflation
                 noise *= infl if infl < c.max_inflation else c.max_inflation
+            elif rho < 0.0:
+                deflation = (1.0 + rho) / (1.0 - rho) if rho > -0.99 else 0.0
+                if deflation < 1.0 / c.max_inflation:
+                    deflation = 1.0 / c.max_inflation
         s_test = noise + self._margin2 * xpx
+        s_sum = noise * deflation + self._margin2 * xpx
         lim = c.clip_sigma * math.sqrt(s_test)
         e_c = e if -lim < e < lim else (lim if e > 0 else -lim)
         # 3. Noise: fast estimate from first differences (always), slow level (while healthy).
@@ -197,9 +207,9 @@ class ReferenceDetector:
         if not self._calibrating:
             g_a = -c.design_ratio_a * r_b * i_s
             g_b = -c.design_ratio_b * (r_b * i_s + 2.0 * k_b * w_s)
-            allow = c.bias_allowance_sigma * math.sqrt(noise)
-            s_a = self._s_a + (g_a * e_c - 0.5 * g_a * g_a - abs(g_a) * allow) / s_test
-            s_b = self._s_b + (g_b * e_c - 0.5 * g_b * g_b - abs(g_b) * allow) / s_test
+            allow = c.bias_allowance_sigma * math.sqrt(noise * deflation)
+            s_a = self._s_a + (g_a * e_c - 0.5 * g_a * g_a - abs(g_a) * allow) / s_sum
+            s_b = self._s_b + (g_b * e_c - 0.5 * g_b * g_b - abs(g_b) * allow) / s_sum
             cap = c.cap_fraction * self._h
             s_a = 0.0 if s_a < 0.0 else (cap if s_a > cap else s_a)
             s_b = 0.0 if s_b < 0.0 else (cap if s_b > cap else s_b)
@@ -290,6 +300,8 @@ class ReferenceDetector:
         c = self.config
         if self._b_n == 0:
             self._b_t0 = self._t_last
+        self._b_ki += self._b_n * current_a
+        self._b_kw += self._b_n * speed_rad_s
         self._b_n += 1
         self._b_v += voltage_v
         self._b_i += current_a
@@ -300,6 +312,16 @@ class ReferenceDetector:
         bi = self._b_i / n_b
         bw = self._b_w / n_b
         be = self._b_v / n_b - r_b * bi - k_b * bw - self._theta_c
+        # Sensor timing: a speed that is a count difference over the last telemetry period
+        # lags by half a period, and channels sampled apart differ by up to one; so a block
+        # whose current or speed changes reads biased by up to half a sample's change of each
+        # term (the change per sample: the block's least-squares slope, which a quantised
+        # reading's noise barely moves).
+        k_mid = 0.5 * (n_b - 1.0)
+        k_ss = n_b * (n_b * n_b - 1.0) / 12.0
+        lag_i = 0.5 * r_b * (self._b_ki - k_mid * self._b_i) / k_ss
+        lag_w = 0.5 * k_b * (self._b_kw - k_mid * self._b_w) / k_ss
+        timing = lag_i * lag_i + lag_w * lag_w
         self._clear_block()
         p00, p11, p22 = self._p00, self._p11, self._p22
         p01, p02, p12 = self._p01, self._p02, self._p12
@@ -317,7 +339,7 @@ class ReferenceDetector:
         bx0 = p00 * bi + p01 * bw + p02
         bx1 = p01 * bi + p11 * bw + p12
         bx2 = p02 * bi + p12 * bw + p22
-        b_var = noise / n_b + unexcited + bi * bx0 + bw * bx1 + bx2
+        b_var = noise / n_b + unexcited + timing + bi * bx0 + bw * bx1 + bx2
         b_lim = c.clip_sigma * math.sqrt(b_var)
         be = be if -b_lim < be < b_lim else (b_lim if be > 0 else -b_lim)
         k0 = bx0 / b_var

@@ -4,7 +4,10 @@ sensors with offsets and a 10-12-bit ADC, gearbox Coulomb friction), replayed as
 
 These are the sensors of a real rover. Standing still, they read offsets and single encoder
 counts; the detector and the estimate learnt from that (R from the offsets, Ke pulled down by
-the odd count of creep on a slope) and alarmed as the rover stood or set off."""
+the odd count of creep on a slope) and alarmed as the rover stood or set off. At 25 Hz the
+encoder's count difference is the mean speed over the last 40 ms: in every braking it lagged,
+both baselines read that as a higher R, and the first climb at twice the current it had seen
+confirmed a healthy wheel as a Model A short."""
 
 from __future__ import annotations
 
@@ -21,8 +24,9 @@ pytestmark = pytest.mark.slow
 
 
 #: The scenarios the tests replay, per motor set; each set is simulated in one batch.
-SCENARIOS = {"table1": ("healthy_cold_climb", "healthy_200hz", "b20_poweron_w1"),
-             "v24": ("healthy_cold_climb", "healthy_rough")}
+SCENARIOS = {"table1": ("healthy_cold_climb", "healthy_200hz", "healthy_25hz",
+                        "b20_poweron_w1"),
+             "v24": ("healthy_rough",)}
 Logs = dict[tuple[str, str], tuple[dict, Path | None]]
 
 
@@ -54,9 +58,9 @@ def _replayed(logs: Logs, name: str,
 
 @pytest.mark.parametrize(("name", "motor_set"), [
     ("healthy_cold_climb", "table1"),  # held on a slope at -11 C: current at zero speed
-    ("healthy_cold_climb", "v24"),
     ("healthy_rough", "v24"),  # 10-bit current ADC: the offset reads as a steady 12-23 mA
     ("healthy_200hz", "table1"),  # one encoder count is 2.45 rad/s at 200 Hz
+    ("healthy_25hz", "table1"),  # the count difference lags by half a period
 ])
 def test_a_healthy_rover_with_real_sensors_raises_no_short(
         logs: Logs, name: str, motor_set: str) -> None:

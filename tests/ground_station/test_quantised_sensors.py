@@ -127,3 +127,44 @@ def test_a_steady_one_bit_current_at_a_standstill_does_not_teach_r() -> None:
     for k in range(12000):
         est.update(10.0 + 0.01 * k, ADC_A, 0.0, 0.109, 0.02)
     assert abs(est.estimate.resistance_ohm - 4.0) < 0.2
+
+
+def _encoder_drive(det: WheelDetector, seconds: float, short_at_s: float | None,
+                   seed: int) -> list[tuple[float, WheelStatus]]:
+    """Driving on Table I, the speed read as a 512-count encoder's count difference per 10 ms
+    (1.23 rad/s per count: its error carries each count's fraction over to the next sample);
+    from ``short_at_s`` a Model A 10 % short (R 10 % lower)."""
+    rng = np.random.default_rng(seed)
+    r_ohm, ke = TABLE_I.resistance_ohm, TABLE_I.emf_constant_v_s_rad
+    angle, last_count = 0.0, 0
+    out = []
+    for k in range(int(seconds / 0.01)):
+        t = 0.01 * k
+        speed = 10.0 + 1.5 * np.sin(0.3 * t)
+        angle += speed * 0.01
+        count = int(np.floor(angle / (2 * np.pi / 512)))
+        measured = (count - last_count) * COUNT_RAD_S
+        last_count = count
+        current = 0.3 + 0.1 * np.sin(0.7 * t)
+        r = r_ohm * (0.9 if short_at_s is not None and t >= short_at_s else 1.0)
+        voltage = r * current + ke * speed + rng.normal(0.0, 0.01)
+        out.append((t, det.update(t, current + rng.normal(0.0, 0.005), measured,
+                                  voltage).status))
+    return out
+
+
+def test_a_quantised_encoders_errors_cancel_in_a_sum_so_a_small_short_shows() -> None:
+    # The residual's noise is the encoder's (0.44 V a count, lag-one correlation -0.5): per
+    # sample an A 10 % short at 0.3 A (0.11 V) is buried, but the tests add samples up, and in
+    # a sum the count errors cancel. Taken for white noise (variance and indifference zone
+    # alike), the short was never seen in 20 s.
+    statuses = _encoder_drive(WheelDetector(), 40.0, 20.0, 13)
+    fault_t = [t for t, s in statuses if s is WheelStatus.FAULT]
+    assert fault_t and 20.0 <= fault_t[0] <= 21.5
+    assert all(s is not WheelStatus.SUSPECT and s is not WheelStatus.FAULT
+               for t, s in statuses if t < 20.0)
+
+
+def test_a_quantised_encoder_on_a_healthy_wheel_raises_no_test() -> None:
+    statuses = _encoder_drive(WheelDetector(), 120.0, None, 17)
+    assert {s for _, s in statuses} <= {WheelStatus.CALIBRATING, WheelStatus.HEALTHY}
