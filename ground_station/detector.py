@@ -16,11 +16,12 @@ steps in plain Python are the tests' oracle, ``tests/ground_station/reference_de
    least ``calibration_s`` of data, of which ``calibration_s`` with the wheel turning (a cold
    winding has a lower R, a unit from another rover other constants; a standstill shows neither
    Ke nor a turning encoder's noise). It learns R and Ke only from block means above a sensor
-   offset's reach (``excitation_current_rel``, ``excitation_speed_rel``), and a block whose
-   current or speed changes counts as uncertain by half a sample's change of each term (its
-   least-squares slope): a speed that is an encoder's count difference over the last period
-   lags by half a period, so every braking read as a higher R to a 25 Hz rover's baseline,
-   and a climb at twice the current it had seen then alarmed as Model A. After that its
+   offset's reach (``excitation_current_rel``, ``excitation_speed_rel``). Where the speed is
+   an encoder's count difference (``quantised_speed_rel``) it lags half a period: a block's
+   mean is corrected by half a sample's change of ``Ke w`` (its least-squares slope), and
+   that correction and half a sample's change of ``R I`` count as uncertainty of the block.
+   Uncorrected, every braking had read as a higher R to a 25 Hz rover's baseline, and a
+   climb at twice the current it had seen then alarmed as Model A. After that its
    process noise allows only slow, bounded-rate drift (heating), and
    it is frozen whenever a sequential test is above ``gate_fraction`` of its threshold, so it
    cannot learn a short. The parameter uncertainty grows with telemetry time (also across
@@ -30,17 +31,12 @@ steps in plain Python are the tests' oracle, ``tests/ground_station/reference_de
 3. **Noise, estimated online** (never assumed): a slow level estimate of ``E[e^2] - x'Px``
    taken while healthy, and a fast one from first differences ``(e_k - e_{k-1})^2 / 2`` that a
    step fault cannot inflate; the larger of the two is used, times an inflation
-   ``(1 + rho) / (1 - rho)`` for lag-one correlation ``rho`` of the innovation. A negative
-   ``rho`` deflates, by the same factor (at most ``max_inflation``), only what the sequential
-   tests see, which add samples up: a quantised encoder's count difference carries each
-   count's fraction over to the next sample, so its errors (0.44 V a count on a 512-count
-   encoder at 100 Hz, ``rho`` about -0.5) cancel in a sum.
+   ``(1 + rho) / (1 - rho)`` for lag-one correlation ``rho`` of the innovation.
 4. **CUSUM** (one-sided, Page) along each model's signature ``g`` (``-R I`` for A,
    ``-(R I + 2 Ke w)`` for B, per unit delta): the log-likelihood-ratio increment of a design
    fault ``delta_1 g`` is ``(delta_1 g e - (delta_1 g)^2 / 2) / S``, with ``e`` clipped at
    ``clip_sigma`` so a single outlier cannot alarm, less an indifference zone
-   ``|delta_1 g| bias_allowance_sigma sigma`` so a small baseline bias cannot (``S`` and
-   ``sigma`` with the deflated noise; the clip with the per-sample one). Heating raises
+   ``|delta_1 g| bias_allowance_sigma sigma`` so a small baseline bias cannot. Heating raises
    R, the opposite sign of a short, so a one-sided test ignores it. The statistic is the larger
    of the two CUSUMs divided by ``threshold``:
    HEALTHY < ``suspect_fraction`` <= SUSPECT < 1 <= FAULT.
@@ -109,6 +105,14 @@ class DetectorConfig:
     #: turning for the calibration.
     excitation_current_rel: float = 0.05
     excitation_speed_rel: float = 0.025
+    #: A speed whose every change between two samples is at least this, relative to the
+    #: no-load speed, and that has read the same twice in a row on a turning wheel, is an
+    #: encoder's count difference over the last telemetry period (512 counts a turn: 0.9 % at
+    #: 25 Hz, 3.6 % at 100 Hz on Table I). It lags the current and voltage by half a period:
+    #: the baseline corrects its blocks for that and counts the correction, and half a
+    #: sample's change of ``R I``, as uncertainty. A continuous speed (noise, a filter) has
+    #: steps far below it, and a fast-accelerating one never repeats.
+    quantised_speed_rel: float = 0.005
     #: Prior standard deviations of the baseline around the nominal motor (relative / volts).
     prior_resistance_rel: float = 0.25
     prior_emf_rel: float = 0.10
@@ -182,6 +186,7 @@ class DetectorConfig:
             "model_margin",
             "excitation_current_rel",
             "excitation_speed_rel",
+            "quantised_speed_rel",
         )
         for name in positive:
             value = getattr(self, name)

@@ -119,7 +119,12 @@ P_MAX_RATIO_RATE_PER_S = 28
 #: also the least smoothed speed that counts as turning for the calibration
 P_EXCITE_I_A = 29
 P_EXCITE_W_RAD_S = 30
-N_PARAMS = 31
+#: the least speed step (rad/s) that counts as an encoder's count (see S_Q_W_RAD_S)
+P_QUANT_W_RAD_S = 31
+#: and the repeated readings of a turning wheel that make its speed a count (a continuous
+#: reading of a fast-accelerating wheel has large steps too, but never repeats)
+QUANT_REPEATS = 1.0
+N_PARAMS = 32
 
 # -- the per-channel state (S_*) -------------------------------------------------------------
 #: baseline theta = [R (ohm), Ke (V s/rad), c (V)]
@@ -189,11 +194,15 @@ S_FIT_LOG_ODDS = 46
 S_HAS_VERDICT = 47
 #: telemetry seconds with the wheel turning seen while calibrating
 S_MOVING_S = 48
-#: the block's sums of k * current (A) and k * speed (rad/s), k its sample's index from 0
-S_BLOCK_KI_SUM_A = 49
-S_BLOCK_KW_SUM_RAD_S = 50
+#: the block's sums of k * speed (rad/s) and k * current (A), k its sample's index from 0
+S_BLOCK_KW_SUM_RAD_S = 49
+S_BLOCK_KI_SUM_A = 50
+#: the smallest non-zero change of the speed between two samples seen (rad/s; inf: none),
+#: and how often a turning wheel's speed read exactly the same twice in a row
+S_Q_W_RAD_S = 51
+S_W_REPEATS = 52
 #: the change fit's 18 moment sums (see ChangeFit.accumulate), S_MOM .. S_MOM + 17
-S_MOM = 51
+S_MOM = 53
 N_MOM = 18
 #: the latest verdict, N_VERDICT fields V_* from S_VERDICT on
 S_VERDICT = S_MOM + N_MOM
@@ -293,6 +302,7 @@ def params_of(config: DetectorConfig) -> FloatArray:
     p[P_MAX_RATIO_RATE_PER_S] = c.max_ratio_rate
     p[P_EXCITE_I_A] = c.excitation_current_rel * m.rated_current_a
     p[P_EXCITE_W_RAD_S] = c.excitation_speed_rel * m.no_load_speed_rad_s
+    p[P_QUANT_W_RAD_S] = c.quantised_speed_rel * m.no_load_speed_rad_s
     return p
 
 
@@ -352,8 +362,8 @@ def _clear_block(s: FloatArray) -> None:
     s[S_BLOCK_V_SUM_V] = 0.0
     s[S_BLOCK_I_SUM_A] = 0.0
     s[S_BLOCK_W_SUM_RAD_S] = 0.0
-    s[S_BLOCK_KI_SUM_A] = 0.0
     s[S_BLOCK_KW_SUM_RAD_S] = 0.0
+    s[S_BLOCK_KI_SUM_A] = 0.0
 
 
 @_njit
@@ -383,6 +393,8 @@ def _reset(p: FloatArray, s: FloatArray) -> None:
     s[S_LAST_VOLTAGE_V] = np.nan
     s[S_CALIBRATING] = 1.0
     s[S_MOVING_S] = 0.0
+    s[S_Q_W_RAD_S] = np.inf
+    s[S_W_REPEATS] = 0.0
     s[S_HAS_VERDICT] = 0.0
     for k in range(N_VERDICT):
         s[S_VERDICT + k] = np.nan
@@ -744,8 +756,8 @@ def _learn_baseline(p: FloatArray, s: FloatArray, voltage_v: float, current_a: f
     """WheelDetector._learn_baseline; returns OUTCOME_NEW or the original's error code."""
     if s[S_BLOCK_N] == 0.0:
         s[S_BLOCK_T0_S] = s[S_T_LAST_S]
-    s[S_BLOCK_KI_SUM_A] += s[S_BLOCK_N] * current_a
     s[S_BLOCK_KW_SUM_RAD_S] += s[S_BLOCK_N] * speed_rad_s
+    s[S_BLOCK_KI_SUM_A] += s[S_BLOCK_N] * current_a
     s[S_BLOCK_N] += 1.0
     s[S_BLOCK_V_SUM_V] += voltage_v
     s[S_BLOCK_I_SUM_A] += current_a
@@ -756,16 +768,24 @@ def _learn_baseline(p: FloatArray, s: FloatArray, voltage_v: float, current_a: f
     bi = s[S_BLOCK_I_SUM_A] / n_b
     bw = s[S_BLOCK_W_SUM_RAD_S] / n_b
     be = s[S_BLOCK_V_SUM_V] / n_b - r_b * bi - k_b * bw - s[S_THETA_C_V]
-    # Sensor timing: a speed that is a count difference over the last telemetry period lags
-    # by half a period, and channels sampled apart differ by up to one; so a block whose
-    # current or speed changes reads biased by up to half a sample's change of each term
-    # (the change per sample: the block's least-squares slope, which a quantised reading's
-    # noise barely moves).
-    k_mid = 0.5 * (n_b - 1.0)
-    k_ss = n_b * (n_b * n_b - 1.0) / 12.0
-    lag_i = 0.5 * r_b * (s[S_BLOCK_KI_SUM_A] - k_mid * s[S_BLOCK_I_SUM_A]) / k_ss
-    lag_w = 0.5 * k_b * (s[S_BLOCK_KW_SUM_RAD_S] - k_mid * s[S_BLOCK_W_SUM_RAD_S]) / k_ss
-    timing = lag_i * lag_i + lag_w * lag_w
+    # A quantised speed (steps of at least quantised_speed_rel of the no-load speed: an
+    # encoder's count difference over the last telemetry period) lags by half a period, and
+    # the channels are not one instant: a block whose speed or current changes reads biased
+    # by up to half a sample's change of Ke w and R I (the block's least-squares slopes,
+    # which a count's noise barely moves). A 25 Hz rover's baseline had read every braking as
+    # a higher R. A speed that is not quantised so (an estimate, a filtered reading: steps far
+    # smaller, or never the same reading twice while turning) is taken as sampled with the
+    # current and voltage: there the transients teach the baseline most.
+    timing = 0.0
+    if s[S_Q_W_RAD_S] >= p[P_QUANT_W_RAD_S] and s[S_W_REPEATS] >= QUANT_REPEATS:
+        k_mid = 0.5 * (n_b - 1.0)
+        k_ss = n_b * (n_b * n_b - 1.0) / 12.0
+        lag_w = 0.5 * k_b * (s[S_BLOCK_KW_SUM_RAD_S] - k_mid * s[S_BLOCK_W_SUM_RAD_S]) / k_ss
+        lag_i = 0.5 * r_b * (s[S_BLOCK_KI_SUM_A] - k_mid * s[S_BLOCK_I_SUM_A]) / k_ss
+        timing = lag_w * lag_w + lag_i * lag_i
+        # The speed's own lag is known (half a period): the block mean is corrected for it, and
+        # its size, the lag's uncertainty, is kept as noise of the block.
+        be -= lag_w
     _clear_block(s)
     p00 = s[S_P00]
     p11 = s[S_P11]
@@ -821,6 +841,12 @@ def _sample(p: FloatArray, s: FloatArray, hb: FloatArray, t_s: float, current_a:
         if s[S_HAS_VERDICT] != 0.0:
             return OUTCOME_IGNORED
         return OUTCOME_NONFINITE_FIRST
+    if s[S_HAS_LAST_FRAME] != 0.0:
+        d_w = abs(speed_rad_s - s[S_LAST_SPEED_RAD_S])
+        if d_w != 0.0 and d_w < s[S_Q_W_RAD_S]:
+            s[S_Q_W_RAD_S] = d_w
+        elif d_w == 0.0 and abs(speed_rad_s) >= p[P_EXCITE_W_RAD_S]:
+            s[S_W_REPEATS] += 1.0
     s[S_HAS_LAST_FRAME] = 1.0
     s[S_LAST_T_S] = t_s
     s[S_LAST_CURRENT_A] = current_a
@@ -890,21 +916,14 @@ def _sample(p: FloatArray, s: FloatArray, hb: FloatArray, t_s: float, current_a:
     lvl = s[S_NOISE_LVL_V2]
     fast = s[S_NOISE_FAST_V2]
     noise = lvl if lvl > fast else fast
-    # 3b. Lag-one correlation inflates the effective variance; a negative one deflates what
-    # the tests see (a quantised encoder's errors telescope in a sum).
-    deflation = 1.0
+    # 3b. Lag-one correlation inflates the effective variance.
     if lvl > 0.0:
         rho = s[S_COV1_V2] / lvl
         if rho > 0.0:
             max_infl = p[P_MAX_INFLATION]
             infl = (1.0 + rho) / (1.0 - rho) if rho < 0.99 else max_infl
             noise *= infl if infl < max_infl else max_infl
-        elif rho < 0.0:
-            deflation = (1.0 + rho) / (1.0 - rho) if rho > -0.99 else 0.0
-            if deflation < 1.0 / p[P_MAX_INFLATION]:
-                deflation = 1.0 / p[P_MAX_INFLATION]
     s_test = noise + p[P_MARGIN2] * xpx
-    s_sum = noise * deflation + p[P_MARGIN2] * xpx
     if s_test < 0.0:
         return OUTCOME_DOMAIN_ERROR
     lim = p[P_CLIP_SIGMA] * math.sqrt(s_test)
@@ -921,11 +940,11 @@ def _sample(p: FloatArray, s: FloatArray, hb: FloatArray, t_s: float, current_a:
         g_b = -p[P_DESIGN_RATIO_B] * (r_b * i_s + 2.0 * k_b * w_s)
         if noise < 0.0:
             return OUTCOME_DOMAIN_ERROR
-        allow = p[P_BIAS_ALLOWANCE_SIGMA] * math.sqrt(noise * deflation)
-        if s_sum == 0.0:
+        allow = p[P_BIAS_ALLOWANCE_SIGMA] * math.sqrt(noise)
+        if s_test == 0.0:
             return OUTCOME_ZERO_DIVISION
-        s_a = s[S_CUSUM_A] + (g_a * e_c - 0.5 * g_a * g_a - abs(g_a) * allow) / s_sum
-        s_b = s[S_CUSUM_B] + (g_b * e_c - 0.5 * g_b * g_b - abs(g_b) * allow) / s_sum
+        s_a = s[S_CUSUM_A] + (g_a * e_c - 0.5 * g_a * g_a - abs(g_a) * allow) / s_test
+        s_b = s[S_CUSUM_B] + (g_b * e_c - 0.5 * g_b * g_b - abs(g_b) * allow) / s_test
         cap = p[P_CUSUM_CAP]
         s_a = 0.0 if s_a < 0.0 else (cap if s_a > cap else s_a)
         s_b = 0.0 if s_b < 0.0 else (cap if s_b > cap else s_b)

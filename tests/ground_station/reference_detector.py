@@ -64,6 +64,8 @@ class ReferenceDetector:
         self._last_frame: tuple[float, float, float, float] | None = None
         self._calibrating = True
         self._moving_s = 0.0
+        self._q_w = math.inf
+        self._w_repeats = 0
         self._verdict: WheelVerdict | None = None
         self._restart_tests()
         self._clear_block()
@@ -84,7 +86,7 @@ class ReferenceDetector:
         self._b_n = 0
         self._b_t0 = -math.inf
         self._b_v = self._b_i = self._b_w = 0.0
-        self._b_ki = self._b_kw = 0.0
+        self._b_kw = self._b_ki = 0.0
 
     def _clear_sums(self) -> None:
         self._fit.clear()
@@ -121,6 +123,13 @@ class ReferenceDetector:
             if self._verdict is not None:
                 return self._verdict
             raise ConfigError("the first sample must be finite")
+        if self._last_frame is not None:
+            d_w = abs(speed_rad_s - self._last_frame[2])
+            if d_w != 0.0 and d_w < self._q_w:
+                self._q_w = d_w
+            elif d_w == 0.0 and abs(speed_rad_s) >= (self.config.excitation_speed_rel
+                                                     * self.config.motor.no_load_speed_rad_s):
+                self._w_repeats += 1
         self._last_frame = frame
         c = self.config
         i_a = current_a
@@ -178,21 +187,12 @@ class ReferenceDetector:
         xpx = i_a * px0 + w * px1 + px2
         noise = self._noise_lvl if self._noise_lvl > self._noise_fast else self._noise_fast
         # 3b. Lag-one correlation inflates the effective variance (long-run variance of AR(1)).
-        # A negative one deflates what the tests, which add samples up, see: a quantised
-        # encoder's count difference carries each count's fraction over to the next sample,
-        # so its errors telescope in a sum (rho near -0.5); the per-sample noise stays as is.
-        deflation = 1.0
         if self._noise_lvl > 0.0:
             rho = self._cov1 / self._noise_lvl
             if rho > 0.0:
                 infl = (1.0 + rho) / (1.0 - rho) if rho < 0.99 else c.max_inflation
                 noise *= infl if infl < c.max_inflation else c.max_inflation
-            elif rho < 0.0:
-                deflation = (1.0 + rho) / (1.0 - rho) if rho > -0.99 else 0.0
-                if deflation < 1.0 / c.max_inflation:
-                    deflation = 1.0 / c.max_inflation
         s_test = noise + self._margin2 * xpx
-        s_sum = noise * deflation + self._margin2 * xpx
         lim = c.clip_sigma * math.sqrt(s_test)
         e_c = e if -lim < e < lim else (lim if e > 0 else -lim)
         # 3. Noise: fast estimate from first differences (always), slow level (while healthy).
@@ -207,9 +207,9 @@ class ReferenceDetector:
         if not self._calibrating:
             g_a = -c.design_ratio_a * r_b * i_s
             g_b = -c.design_ratio_b * (r_b * i_s + 2.0 * k_b * w_s)
-            allow = c.bias_allowance_sigma * math.sqrt(noise * deflation)
-            s_a = self._s_a + (g_a * e_c - 0.5 * g_a * g_a - abs(g_a) * allow) / s_sum
-            s_b = self._s_b + (g_b * e_c - 0.5 * g_b * g_b - abs(g_b) * allow) / s_sum
+            allow = c.bias_allowance_sigma * math.sqrt(noise)
+            s_a = self._s_a + (g_a * e_c - 0.5 * g_a * g_a - abs(g_a) * allow) / s_test
+            s_b = self._s_b + (g_b * e_c - 0.5 * g_b * g_b - abs(g_b) * allow) / s_test
             cap = c.cap_fraction * self._h
             s_a = 0.0 if s_a < 0.0 else (cap if s_a > cap else s_a)
             s_b = 0.0 if s_b < 0.0 else (cap if s_b > cap else s_b)
@@ -300,8 +300,8 @@ class ReferenceDetector:
         c = self.config
         if self._b_n == 0:
             self._b_t0 = self._t_last
-        self._b_ki += self._b_n * current_a
         self._b_kw += self._b_n * speed_rad_s
+        self._b_ki += self._b_n * current_a
         self._b_n += 1
         self._b_v += voltage_v
         self._b_i += current_a
@@ -312,16 +312,21 @@ class ReferenceDetector:
         bi = self._b_i / n_b
         bw = self._b_w / n_b
         be = self._b_v / n_b - r_b * bi - k_b * bw - self._theta_c
-        # Sensor timing: a speed that is a count difference over the last telemetry period
-        # lags by half a period, and channels sampled apart differ by up to one; so a block
-        # whose current or speed changes reads biased by up to half a sample's change of each
-        # term (the change per sample: the block's least-squares slope, which a quantised
-        # reading's noise barely moves).
-        k_mid = 0.5 * (n_b - 1.0)
-        k_ss = n_b * (n_b * n_b - 1.0) / 12.0
-        lag_i = 0.5 * r_b * (self._b_ki - k_mid * self._b_i) / k_ss
-        lag_w = 0.5 * k_b * (self._b_kw - k_mid * self._b_w) / k_ss
-        timing = lag_i * lag_i + lag_w * lag_w
+        # A quantised speed (an encoder's count difference over the last telemetry period)
+        # lags by half a period, and the channels are not one instant: a block whose speed
+        # or current changes reads biased by up to half a sample's change of Ke w and R I
+        # (the block's least-squares slopes).
+        timing = 0.0
+        if (self._q_w >= c.quantised_speed_rel * c.motor.no_load_speed_rad_s
+                and self._w_repeats >= 1):
+            k_mid = 0.5 * (n_b - 1.0)
+            k_ss = n_b * (n_b * n_b - 1.0) / 12.0
+            lag_w = 0.5 * k_b * (self._b_kw - k_mid * self._b_w) / k_ss
+            lag_i = 0.5 * r_b * (self._b_ki - k_mid * self._b_i) / k_ss
+            timing = lag_w * lag_w + lag_i * lag_i
+            # The speed's own lag is known (half a period): the block mean is corrected for it, and
+            # its size, the lag's uncertainty, is kept as noise of the block.
+            be -= lag_w
         self._clear_block()
         p00, p11, p22 = self._p00, self._p11, self._p22
         p01, p02, p12 = self._p01, self._p02, self._p12

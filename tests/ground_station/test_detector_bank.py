@@ -212,6 +212,25 @@ def test_fleet_bit_for_bit(fleet) -> None:  # type: ignore[no-untyped-def]
     assert any(s is WheelStatus.SUSPECT for s, _ in seen)
 
 
+def test_an_encoders_quantised_speed_bit_for_bit(fleet) -> None:  # type: ignore[no-untyped-def]
+    # The speeds as a 512-count encoder's count difference at 100 Hz (1.23 rad/s a count):
+    # the baseline then counts its blocks' speed and current changes as timing uncertainty.
+    count = 2 * np.pi / 512 * 100
+    quantised = [(t, i, count * np.round(w / count), v) for t, i, w, v in fleet[:8]]
+    ops = _interleave([_samples(c, ch) for ch, c in enumerate(quantised)])
+    want = check_all_ways(ops, n_channels=len(quantised))
+    assert (WheelStatus.HEALTHY, None) in _statuses(want)
+    bank = DetectorBank(None, len(quantised))
+    run_batch(bank, ops)
+    assert np.allclose(bank.state[:, db.S_Q_W_RAD_S], count, rtol=1e-9)
+    assert np.all(bank.state[:, db.S_W_REPEATS] >= 1)
+    # The continuous (noisy) speeds never engage it: steps far below a count.
+    plain = DetectorBank(None, 8)
+    run_batch(plain, _interleave([_samples(c, ch) for ch, c in enumerate(fleet[:8])]))
+    assert np.all(plain.state[:, db.S_Q_W_RAD_S] < db.params_of(DetectorConfig())[
+        db.P_QUANT_W_RAD_S])
+
+
 def test_lossy_links_gaps_and_resets(fleet) -> None:  # type: ignore[no-untyped-def]
     a_short, b_short, b_ramp, healthy, a_ramp = (_samples(fleet[k], ch) for ch, k in
                                                   enumerate((5, 10, 12, 0, 19)))

@@ -2,7 +2,9 @@
 detector's baseline nor the parameter estimate may learn R or Ke from them.
 
 Numbers from ``tools/pwm_rover_sim.py`` (see ``test_pwm_sim.py``): a 512-count wheel encoder
-reads 1.23 rad/s per count at 100 Hz, a 10-bit current ADC 11.7 mA per bit."""
+reads 1.23 rad/s per count at 100 Hz, a 10-bit current ADC 11.7 mA per bit. Its speed, a
+count difference over the telemetry period, is also half a period late: the baseline must not
+learn that lag as R either."""
 
 from __future__ import annotations
 
@@ -129,42 +131,44 @@ def test_a_steady_one_bit_current_at_a_standstill_does_not_teach_r() -> None:
     assert abs(est.estimate.resistance_ohm - 4.0) < 0.2
 
 
-def _encoder_drive(det: WheelDetector, seconds: float, short_at_s: float | None,
-                   seed: int) -> list[tuple[float, WheelStatus]]:
-    """Driving on Table I, the speed read as a 512-count encoder's count difference per 10 ms
-    (1.23 rad/s per count: its error carries each count's fraction over to the next sample);
-    from ``short_at_s`` a Model A 10 % short (R 10 % lower)."""
+
+def _stop_and_go_then_climb(det: WheelDetector, seed: int) -> list[WheelStatus]:
+    """Table I at 25 Hz, the speed a 512-count encoder's count difference over each 40 ms
+    (the mean over the period: half a period behind the current and voltage, sampled at its
+    end). 40 s of stop-and-go between 3 and 10 rad/s at low current (braking draws -0.4 A),
+    then a climb at 7 rad/s and 1.5 A, more than it has seen."""
     rng = np.random.default_rng(seed)
     r_ohm, ke = TABLE_I.resistance_ohm, TABLE_I.emf_constant_v_s_rad
-    angle, last_count = 0.0, 0
-    out = []
-    for k in range(int(seconds / 0.01)):
-        t = 0.01 * k
-        speed = 10.0 + 1.5 * np.sin(0.3 * t)
-        angle += speed * 0.01
+    step_s, sub = 0.04, 40
+    angle, last_count, speed = 0.0, 0, 0.0
+    statuses = []
+    for k in range(int(46.0 / step_s)):
+        t = k * step_s
+        for _ in range(sub):  # the wheel between two samples, 1 ms at a time
+            if t < 40.0:
+                target = 10.0 if (t % 4.0) < 2.0 else 3.0
+            else:
+                target = 7.0
+            speed += max(-15e-3, min(15e-3, target - speed))
+            angle += speed * step_s / sub
         count = int(np.floor(angle / (2 * np.pi / 512)))
-        measured = (count - last_count) * COUNT_RAD_S
+        measured = (count - last_count) * 2 * np.pi / 512 / step_s
         last_count = count
-        current = 0.3 + 0.1 * np.sin(0.7 * t)
-        r = r_ohm * (0.9 if short_at_s is not None and t >= short_at_s else 1.0)
-        voltage = r * current + ke * speed + rng.normal(0.0, 0.01)
-        out.append((t, det.update(t, current + rng.normal(0.0, 0.005), measured,
-                                  voltage).status))
-    return out
+        if t < 40.0:
+            current = 0.3 if abs(speed - target) > 0.1 and target > speed else (
+                -0.4 if abs(speed - target) > 0.1 else 0.1)
+        else:
+            current = 1.5
+        voltage = r_ohm * current + ke * speed + rng.normal(0.0, 0.01)
+        statuses.append(det.update(t, current + rng.normal(0.0, 0.005), measured,
+                                   voltage).status)
+    return statuses
 
 
-def test_a_quantised_encoders_errors_cancel_in_a_sum_so_a_small_short_shows() -> None:
-    # The residual's noise is the encoder's (0.44 V a count, lag-one correlation -0.5): per
-    # sample an A 10 % short at 0.3 A (0.11 V) is buried, but the tests add samples up, and in
-    # a sum the count errors cancel. Taken for white noise (variance and indifference zone
-    # alike), the short was never seen in 20 s.
-    statuses = _encoder_drive(WheelDetector(), 40.0, 20.0, 13)
-    fault_t = [t for t, s in statuses if s is WheelStatus.FAULT]
-    assert fault_t and 20.0 <= fault_t[0] <= 21.5
-    assert all(s is not WheelStatus.SUSPECT and s is not WheelStatus.FAULT
-               for t, s in statuses if t < 20.0)
-
-
-def test_a_quantised_encoder_on_a_healthy_wheel_raises_no_test() -> None:
-    statuses = _encoder_drive(WheelDetector(), 120.0, None, 17)
-    assert {s for _, s in statuses} <= {WheelStatus.CALIBRATING, WheelStatus.HEALTHY}
+def test_a_lagging_encoder_speed_teaches_the_baseline_no_r() -> None:
+    # Every braking reads V - R I - Ke w < 0 at I < 0 (the encoder's mean speed is higher
+    # than the speed at the sample): taken for data, the baseline's R rose, and the climb's
+    # residual at 1.5 A alarmed as a Model A short.
+    for seed in (1, 2, 3):
+        statuses = _stop_and_go_then_climb(WheelDetector(), seed)
+        assert WheelStatus.FAULT not in statuses and WheelStatus.SUSPECT not in statuses
