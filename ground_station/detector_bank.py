@@ -784,8 +784,12 @@ def _learn_baseline(p: FloatArray, s: FloatArray, voltage_v: float, current_a: f
         lag_i = 0.5 * r_b * (s[S_BLOCK_KI_SUM_A] - k_mid * s[S_BLOCK_I_SUM_A]) / k_ss
         timing = lag_w * lag_w + lag_i * lag_i
         # The speed's own lag is known (half a period): the block mean is corrected for it, and
-        # its size, the lag's uncertainty, is kept as noise of the block.
-        be -= lag_w
+        # its size, the lag's uncertainty, is kept as noise of the block. (An absurd speed
+        # whose products overflow is left to the block as it was.)
+        if math.isfinite(timing):
+            be -= lag_w
+        else:
+            timing = 0.0
     _clear_block(s)
     p00 = s[S_P00]
     p11 = s[S_P11]

@@ -325,8 +325,12 @@ class ReferenceDetector:
             lag_i = 0.5 * r_b * (self._b_ki - k_mid * self._b_i) / k_ss
             timing = lag_w * lag_w + lag_i * lag_i
             # The speed's own lag is known (half a period): the block mean is corrected for it, and
-            # its size, the lag's uncertainty, is kept as noise of the block.
-            be -= lag_w
+            # its size, the lag's uncertainty, is kept as noise of the block. (An absurd speed
+            # whose products overflow is left to the block as it was.)
+            if math.isfinite(timing):
+                be -= lag_w
+            else:
+                timing = 0.0
         self._clear_block()
         p00, p11, p22 = self._p00, self._p11, self._p22
         p01, p02, p12 = self._p01, self._p02, self._p12
