@@ -121,9 +121,6 @@ P_EXCITE_I_A = 29
 P_EXCITE_W_RAD_S = 30
 #: the least speed step (rad/s) that counts as an encoder's count (see S_Q_W_RAD_S)
 P_QUANT_W_RAD_S = 31
-#: and the repeated readings of a turning wheel that make its speed a count (a continuous
-#: reading of a fast-accelerating wheel has large steps too, but never repeats)
-QUANT_REPEATS = 1.0
 N_PARAMS = 32
 
 # -- the per-channel state (S_*) -------------------------------------------------------------
@@ -198,9 +195,10 @@ S_MOVING_S = 48
 S_BLOCK_KW_SUM_RAD_S = 49
 S_BLOCK_KI_SUM_A = 50
 #: the smallest non-zero change of the speed between two samples seen (rad/s; inf: none),
-#: and how often a turning wheel's speed read exactly the same twice in a row
+#: and 1.0 once a turning wheel's speed has read exactly the same twice in a row (a
+#: continuous reading of a fast-accelerating wheel has large steps too, but never repeats)
 S_Q_W_RAD_S = 51
-S_W_REPEATS = 52
+S_W_REPEATED = 52
 #: the change fit's 18 moment sums (see ChangeFit.accumulate), S_MOM .. S_MOM + 17
 S_MOM = 53
 N_MOM = 18
@@ -394,7 +392,7 @@ def _reset(p: FloatArray, s: FloatArray) -> None:
     s[S_CALIBRATING] = 1.0
     s[S_MOVING_S] = 0.0
     s[S_Q_W_RAD_S] = np.inf
-    s[S_W_REPEATS] = 0.0
+    s[S_W_REPEATED] = 0.0
     s[S_HAS_VERDICT] = 0.0
     for k in range(N_VERDICT):
         s[S_VERDICT + k] = np.nan
@@ -777,7 +775,7 @@ def _learn_baseline(p: FloatArray, s: FloatArray, voltage_v: float, current_a: f
     # smaller, or never the same reading twice while turning) is taken as sampled with the
     # current and voltage: there the transients teach the baseline most.
     timing = 0.0
-    if s[S_Q_W_RAD_S] >= p[P_QUANT_W_RAD_S] and s[S_W_REPEATS] >= QUANT_REPEATS:
+    if s[S_Q_W_RAD_S] >= p[P_QUANT_W_RAD_S] and s[S_W_REPEATED] != 0.0:
         k_mid = 0.5 * (n_b - 1.0)
         k_ss = n_b * (n_b * n_b - 1.0) / 12.0
         lag_w = 0.5 * k_b * (s[S_BLOCK_KW_SUM_RAD_S] - k_mid * s[S_BLOCK_W_SUM_RAD_S]) / k_ss
@@ -850,7 +848,7 @@ def _sample(p: FloatArray, s: FloatArray, hb: FloatArray, t_s: float, current_a:
         if d_w != 0.0 and d_w < s[S_Q_W_RAD_S]:
             s[S_Q_W_RAD_S] = d_w
         elif d_w == 0.0 and abs(speed_rad_s) >= p[P_EXCITE_W_RAD_S]:
-            s[S_W_REPEATS] += 1.0
+            s[S_W_REPEATED] = 1.0
     s[S_HAS_LAST_FRAME] = 1.0
     s[S_LAST_T_S] = t_s
     s[S_LAST_CURRENT_A] = current_a

@@ -65,7 +65,7 @@ class ReferenceDetector:
         self._calibrating = True
         self._moving_s = 0.0
         self._q_w = math.inf
-        self._w_repeats = 0
+        self._w_repeated = False
         self._verdict: WheelVerdict | None = None
         self._restart_tests()
         self._clear_block()
@@ -129,7 +129,7 @@ class ReferenceDetector:
                 self._q_w = d_w
             elif d_w == 0.0 and abs(speed_rad_s) >= (self.config.excitation_speed_rel
                                                      * self.config.motor.no_load_speed_rad_s):
-                self._w_repeats += 1
+                self._w_repeated = True
         self._last_frame = frame
         c = self.config
         i_a = current_a
@@ -318,7 +318,7 @@ class ReferenceDetector:
         # (the block's least-squares slopes).
         timing = 0.0
         if (self._q_w >= c.quantised_speed_rel * c.motor.no_load_speed_rad_s
-                and self._w_repeats >= 1):
+                and self._w_repeated):
             k_mid = 0.5 * (n_b - 1.0)
             k_ss = n_b * (n_b * n_b - 1.0) / 12.0
             lag_w = 0.5 * k_b * (self._b_kw - k_mid * self._b_w) / k_ss

@@ -223,7 +223,7 @@ def test_an_encoders_quantised_speed_bit_for_bit(fleet) -> None:  # type: ignore
     bank = DetectorBank(None, len(quantised))
     run_batch(bank, ops)
     assert np.allclose(bank.state[:, db.S_Q_W_RAD_S], count, rtol=1e-9)
-    assert np.all(bank.state[:, db.S_W_REPEATS] >= 1)
+    assert np.all(bank.state[:, db.S_W_REPEATED] >= 1)
     # The continuous (noisy) speeds never engage it: steps far below a count.
     plain = DetectorBank(None, 8)
     run_batch(plain, _interleave([_samples(c, ch) for ch, c in enumerate(fleet[:8])]))
