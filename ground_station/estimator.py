@@ -541,6 +541,28 @@ class ResistanceDrift:
         tol = m.tolerance_rel
         return k_ref >= m.emf_band_v_s_rad()[0] and ref >= (1.0 - tol) / (1.0 + tol)
 
+    def reference_shortfall(self) -> float:
+        """How far the reference's ``q`` lies below the widest healthy pair of motors'
+        spread, as a Model A delta against the others (0 for a healthy reference): a short
+        already there when the reference was learnt."""
+        ref = self.reference
+        tol = self.motor.tolerance_rel
+        if ref is None or ref >= (1.0 - tol) / (1.0 + tol):
+            return 0.0
+        return max(1.0 - ref, 0.0)
+
+    def _against_peers(self, a: Assessment, max_ratio: float) -> Assessment:
+        """A Model A verdict of the test against the reference, with its delta composed with
+        the reference's own shortfall against the others (:meth:`reference_shortfall`): a short
+        present at power-on had made the reference, and a delta against it alone read 0.0
+        while the wheel stayed 26 % below its peers (the held verdict kept the relative delta
+        it tests with; only what is returned is composed)."""
+        base = self.reference_shortfall()
+        if base <= 0.0 or a.model is not ShortModel.A or a.ratio is None:
+            return a
+        ratio = 1.0 - (1.0 - base) * (1.0 - a.ratio)
+        return with_model_ratio(a, ShortModel.A, min(max(ratio, 0.0), max_ratio))
+
     def emf_risen(self, est: ParameterEstimate, sigmas: float = 3.0) -> bool:
         """Ke confidently above the wheel's own reference: no short raises Ke, so an estimate
         that says so (one still re-learning after a change, along the direction the drive
@@ -662,7 +684,7 @@ class ResistanceDrift:
                                                held.z_resistance, 0.0, held.ambient_bound,
                                                relative=True, decided=held.decided)
                             self._held = held
-                    return held
+                    return self._against_peers(held, max_ratio)
             share = r_h * i / (r_h * i + 2.0 * k_ref * abs(w))
             if z_ref < 0.0:
                 self._share_lo = None
@@ -714,7 +736,7 @@ class ResistanceDrift:
                 self._held = _assessment(model, min(max(ratio, 0.0), max_ratio), s_d, z_ref,
                                          0.0, not est.temperature_known, relative=True,
                                          decided=decided)
-                return self._held
+                return self._against_peers(self._held, max_ratio)
             self._held = None
         spread = (1.0 - tol) / (1.0 + tol) * (1.0 - allowance)
         z_spread = (spread - q) / s_q if s_q > 0.0 else 0.0

@@ -280,6 +280,30 @@ def test_the_drift_judge_against_the_wheels_own_start_and_against_its_peers() ->
     assert not any(_judge_series(ResistanceDrift(), [3.68] * 30))
 
 
+def test_a_reference_learnt_on_a_shorted_wheel_sizes_delta_against_the_peers() -> None:
+    # A wheel 30 % below its peers from power-on learns that as its reference: a further
+    # fall of 10 % against it is a Model A short of 1 - 0.7 * 0.9 = 37 % against the peers,
+    # not 10 %, and a held verdict the wheel no longer falls short of (no fall against that
+    # reference) still says the 30 % the peers show, not 0.
+    drift = ResistanceDrift()
+    _judge_series(drift, [2.8] * 30)
+    assert drift.reference == pytest.approx(0.7)
+    assert drift.reference_shortfall() == pytest.approx(0.3)
+    _judge_series(drift, [2.8 * 0.9] * 3)
+    late = drift.judge(_est(2.8 * 0.9, 0.35, sr=0.01), 4.0, 0.01, 0.02, *POINTS[1])
+    assert late is not None and late.model is ShortModel.A and late.decided
+    assert late.ratio == pytest.approx(1.0 - 0.7 * 0.9, abs=1e-9)
+    held = drift.judge(_est(2.8 * 0.9, 0.35, sr=0.01), 4.0, 0.01, 0.02, 0.02, 14.0,
+                       standing=ShortModel.A, fall=(0.0, 0.0, 5.0))
+    assert held is not None and held.model is ShortModel.A
+    assert held.ratio == pytest.approx(0.3, abs=1e-9)
+    # A healthy reference (3 % below its peers: manufacturing) is not composed.
+    assert ResistanceDrift().reference_shortfall() == 0.0
+    healthy = ResistanceDrift()
+    _judge_series(healthy, [3.88] * 30)
+    assert healthy.reference_shortfall() == 0.0
+
+
 def test_heat_widens_what_the_drift_judge_accepts() -> None:
     drift = ResistanceDrift()
     _judge_series(drift, [4.0] * 30)
