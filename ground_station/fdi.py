@@ -115,6 +115,9 @@ def _corrupt_lifecycle() -> LifecycleConfig:
 #: :meth:`RoverFdi._torque_balance`).
 _PSEUDO_STEP_S = 0.1
 _PSEUDO_MIN = 5
+#: The wheels keep at least this many recent samples for the torque balance, and as many more
+#: as its last look needs (:meth:`RoverFdi._recent_horizon_s`).
+_RECENT_MIN = 512
 
 
 @dataclass(frozen=True)
@@ -289,6 +292,18 @@ class _Rate:
             self.t_s = t_s
 
 
+def _recent_horizon_s(config: FdiConfig) -> float:
+    """How far back the torque balance reads a wheel's samples at its last look ``span``
+    after the change point: its own window from ``torque_before_s`` before the change, and the
+    earlier moments of its spread, down to ``span + torque_before_s`` before the change, each
+    with its own ``torque_before_s`` before it. (A fixed 512 samples covered only the first
+    look at 200 Hz and none of the last one's earlier moments at 100 Hz: the last look then
+    fell back to the steady-driving spread, and a rover starting a climb 2 s after a growing
+    Model A short's change point read as Model B at 258 nats.)"""
+    span = max(config.torque_after_s, config.torque_final_s, config.torque_late_s)
+    return 2.0 * span + 2.0 * config.torque_before_s + 2.0 * _PSEUDO_STEP_S
+
+
 class _Wheel:
     def __init__(self, rover: str, wheel: int, config: FdiConfig, seq: AlertSequence,
                  bank: DetectorBank) -> None:
@@ -306,7 +321,11 @@ class _Wheel:
         self.silent = False
         self.frames = 0
         self.stale = 0
-        self.recent: deque[tuple[float, float, float]] = deque(maxlen=512)
+        #: (t, I, w) of the recent samples: at least _RECENT_MIN, and all of the last
+        #: ``recent_horizon_s`` (the torque balance's windows and the earlier moments it
+        #: measures the spread at).
+        self.recent: deque[tuple[float, float, float]] = deque()
+        self.recent_horizon_s = _recent_horizon_s(config)
         self.torque_change: float | None = None  # change point the torque balance refers to
         self.torque_llr: float | None = None  # ln p(balance | B) / p(balance | A), or None
         self.torque_tried = False
@@ -444,7 +463,12 @@ class RoverFdi:
         if rec is not None:
             out.append(rec)
         verdict = ws.detector.update(t_s, current_a, speed_rad_s, voltage_v)
-        ws.recent.append((t_s, current_a, speed_rad_s))
+        recent = ws.recent
+        recent.append((t_s, current_a, speed_rad_s))
+        if len(recent) > _RECENT_MIN:
+            horizon = t_s - ws.recent_horizon_s
+            while len(recent) > _RECENT_MIN and recent[0][0] < horizon:
+                recent.popleft()
         if t_last is None or t_s > t_last:
             ws.t_last = t_s
         ws.values = (current_a, speed_rad_s, voltage_v)

@@ -61,6 +61,41 @@ def test_a_turn_just_before_the_change_widens_the_spread() -> None:
     assert 0.0 < turning < 0.2 * steady
 
 
+def _late_llr(turn_s: tuple[float, float] | None, rate_hz: float) -> float:
+    """The balance's last look (torque_late_s after a change at 6 s) of a rover fed through
+    :meth:`RoverFdi.on_sample` at ``rate_hz``: wheel 2 draws a Model B 10 % short's current
+    from the change on; within ``turn_s`` the left wheels swing (a turn) several seconds
+    before it, where the last look measures the drive's own spread."""
+    fdi = RoverFdi("r1")
+    change_s = 6.0
+    look_s = change_s + fdi.config.torque_late_s
+    t = np.arange(0.0, look_s + 1e-9, 1.0 / rate_hz)
+    for k, t_k in enumerate(t.tolist()):
+        for wheel in (1, 2, 3, 4):
+            current = 0.5
+            if turn_s is not None and wheel in (1, 3) and turn_s[0] < t_k < turn_s[1]:
+                current += 0.25 * np.sin(2 * np.pi * (t_k - turn_s[0]) / 0.6)
+            if wheel == 2 and t_k >= change_s:
+                current = 0.5 / (1.0 - DELTA_B) ** 2
+            fdi.on_sample(t_k, wheel, current, 14.0, 0.5 * 4.0 + 0.35 * 14.0 + 1e-4 * (k % 7))
+    verdict = SimpleNamespace(change_t_s=change_s, ratio_b=DELTA_B)
+    llr = fdi._torque_balance(fdi._wheels[2], verdict, look_s)  # type: ignore[arg-type]
+    assert llr is not None
+    return llr
+
+
+@pytest.mark.parametrize("rate_hz", [100.0, 200.0])
+def test_the_last_look_measures_the_drives_spread_at_any_rate(rate_hz: float) -> None:
+    # The last look's earlier moments lie up to 6 s back: a fixed 512 samples (5.1 s at
+    # 100 Hz, 2.6 s at 200 Hz) held none of them, and the look fell back to the steady
+    # spread however the drive had moved its load (a climb that began 2 s after a growing
+    # Model A short's change point read as Model B at 258 nats).
+    steady = _late_llr(None, rate_hz)
+    turning = _late_llr((2.6, 4.0), rate_hz)
+    assert steady > 3.0
+    assert 0.0 < turning < 0.2 * steady
+
+
 @pytest.mark.parametrize(("model", "ratio", "rep"), [("A", 0.3, 0), ("A", 0.3, 4),
                                                      ("B", 0.1, 3)])
 def test_campaign_shorts_at_a_turn_get_the_right_model(model: str, ratio: float,
