@@ -279,6 +279,13 @@ class WheelDetector:
         """The latest verdict, or None before the first sample."""
         return self.bank.verdict(self.channel)
 
+    @property
+    def noise_correlation(self) -> float:
+        """Lag-one correlation of the residual's noise (learnt with the noise level; about
+        -0.5 where an encoder's count difference dominates it, positive for filtered
+        signals), 0.0 before it is learnt."""
+        return self.bank.noise_correlation(self.channel)
+
     def reset(self) -> None:
         """Forget everything: the next sample starts a new calibration."""
         self.bank.reset(self.channel)

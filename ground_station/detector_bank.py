@@ -1317,6 +1317,17 @@ class DetectorBank:
         self._check(ch)
         _gap_kernel(self._state, ch)
 
+    def noise_correlation(self, ch: int) -> float:
+        """Lag-one correlation of channel ``ch``'s residual noise as the detector has learnt
+        it (its lag-one covariance over its noise level; frozen with the baseline while a
+        fault is open), 0.0 before it is learnt."""
+        self._check(ch)
+        lvl = float(self._state[ch, S_NOISE_LVL_V2])
+        if not lvl > 0.0:
+            return 0.0
+        rho = float(self._state[ch, S_COV1_V2]) / lvl
+        return min(max(rho, -1.0), 1.0) if math.isfinite(rho) else 0.0
+
     def verdict(self, ch: int) -> WheelVerdict | None:
         """The latest verdict of channel ``ch``, or None before its first sample."""
         self._check(ch)

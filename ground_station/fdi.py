@@ -407,6 +407,7 @@ class RoverFdi:
         self._max_ratio = cfg.detector.max_ratio
         self._model_margin = cfg.detector.model_margin
         self._odds_cap = cfg.electrical_odds_cap
+        self._gate_fraction = cfg.detector.gate_fraction
         # The torque balance's looks, in seconds after the change point (see _model_choice).
         looks: tuple[float, ...] = (cfg.torque_after_s, cfg.torque_final_s)
         if cfg.torque_late_s > cfg.torque_final_s:
@@ -664,7 +665,9 @@ class RoverFdi:
                 ws.votes_a = ws.votes_b = 0
             return model, ratio, ready, None, None
         tracker.update(t_s, verdict.residual_v, verdict.residual_sigma_v, current_a,
-                       speed_rad_s, verdict.resistance_ohm, verdict.emf_constant_v_s_rad)
+                       speed_rad_s, verdict.resistance_ohm, verdict.emf_constant_v_s_rad,
+                       noise_v=verdict.noise_v, noise_rho=ws.detector.noise_correlation,
+                       baseline_frozen=verdict.statistic >= self._gate_fraction)
         if model is not None and ready:
             if model is _MODEL_A:
                 ws.votes_a += 1

@@ -16,6 +16,7 @@ Pure: no I/O, telemetry time only.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from protocols.domain import ShortModel
@@ -35,6 +36,14 @@ class IntermittencyConfig:
     #: A sample counts as "off" only where the short seen so far would lie this many sigmas
     #: beyond ``on_sigma`` (it would have been seen as shorted).
     off_margin_sigma: float = 1.5
+    #: Where the noise telescopes (an encoder), each sample is judged by the mean residual of
+    #: the latest this many samples of the episode (itself included), against that mean's own
+    #: sigma (see :meth:`IntermittencyTracker.update`); 1 judges every sample alone.
+    smooth_samples: int = 3
+
+    def __post_init__(self) -> None:
+        if self.smooth_samples < 1:
+            raise ValueError("smooth_samples must be >= 1")
 
 
 class IntermittencyTracker:
@@ -59,47 +68,114 @@ class IntermittencyTracker:
         # Moment sums over shorted samples: e a, a a (a = R I); e p, p p, e c, p c, c c.
         self._ea = self._aa = self._ep = self._pp = self._ec = self._pc = self._cc = 0.0
         self._ee = self._ss = 0.0
-        self._on_z = self._off_z = 0.0  # sums of residual / sigma, shorted and not
+        self._on_z = self._off_z = 0.0  # sums of the smoothed residual / its sigma
+        self._recent: deque[float] = deque(maxlen=self.config.smooth_samples)
 
     def update(self, t_s: float, residual_v: float, sigma_v: float, current_a: float,
-               speed_rad_s: float, resistance_ohm: float, emf_v_s_rad: float) -> None:
-        """One sample of the episode: residual and its sigma against the frozen baseline."""
+               speed_rad_s: float, resistance_ohm: float, emf_v_s_rad: float, *,
+               noise_v: float | None = None, noise_rho: float = 0.0,
+               baseline_frozen: bool = True) -> None:
+        """One sample of the episode: residual and its sigma against the frozen baseline.
+
+        Where the noise's lag-one correlation ``noise_rho`` is negative (an encoder's count
+        difference: its errors telescope, and the sum of ``n`` such speeds errs by two
+        readings' worth), the sample is judged by the mean of the latest ``smooth_samples``
+        residuals, against that mean's own sigma: the part of ``sigma_v`` that is not noise
+        (the baseline's own uncertainty, common to neighbouring samples) whole, the noise part
+        ``noise_v`` divided by what the correlation allows, down to ``n^2`` at -0.5. A 24 V
+        motor's Model A 25 % short at 1 A lay 2.6 noise sigmas out per sample, and its contacts
+        were never told from its breaks: reported as a steady 11 % short. Other noise gains no
+        more than ``n`` by a mean, and each sample is judged alone: with that gain a growing
+        short's samples held open by the parameter estimate, against a baseline that had
+        followed the short, were counted as breaks (a growing Model B short was flagged
+        intermittent at delta 0.012).
+
+        ``baseline_frozen``: whether the sequential test holds its baseline (its statistic at
+        or above the gate). Where it does not, samples judged by means are no break.
+        """
         c = self.config
-        on = residual_v < -c.on_sigma * sigma_v
-        if not on and self.shorted >= 2 and self._aa > 0.0:
-            # Not shorted, or shorted where the short cannot show (little current, a stop):
-            # a sample counts as "off" only where the short seen so far would stand out, as
-            # the model its shorted samples fit would show it here (both, while they cannot
-            # tell: the smaller). Model A's size alone, for a Model B 5 % short, said it
-            # should stand out at low speed where it does not, and a steady short was
-            # flagged intermittent for 9 s.
-            a = resistance_ohm * current_a
-            expected = -self._ea / self._aa * abs(a)
+        sample_var = sigma_v * sigma_v  # (the fits in choose() are per sample)
+        recent = self._recent
+        recent.append(residual_v)
+        n = len(recent)
+        if n > 1 and noise_rho < 0.0:
+            mean_v = sum(recent) / n
+            rho = max(noise_rho, -0.5)
+            gain = max((1.0 + 2.0 * rho * (n - 1) / n) / n, 1.0 / (n * n))
+            var = sigma_v * sigma_v
+            noise2 = var if noise_v is None else min(noise_v * noise_v, var)
+            sigma_v = math.sqrt(var - noise2 + noise2 * gain)
+            residual_v_judged = mean_v
+            smoothed = True
+        else:
+            residual_v_judged = residual_v
+            smoothed = False
+        sample_sigma = math.sqrt(sample_var)
+        a = resistance_ohm * current_a
+        cw = emf_v_s_rad * speed_rad_s
+        # The short's size here under each model the contacts so far may fit (both, while they
+        # cannot tell), or none before the first contacts.
+        expected: list[float] = []
+        if self.shorted >= 2 and self._aa > 0.0:
             model = self.choose()
+            if model is not ShortModel.B:
+                expected.append(self._ea / self._aa * a)  # Model A: -delta R I
             if model is not ShortModel.A:
                 d_b = self.ratio(ShortModel.B)
                 if d_b is not None:
-                    cw = emf_v_s_rad * speed_rad_s
-                    expected_b = abs(d_b * (a + 2.0 * cw) - d_b * d_b * cw)
-                    expected = expected_b if model is ShortModel.B else min(expected,
-                                                                           expected_b)
-            if expected < (c.on_sigma + c.off_margin_sigma) * sigma_v:
-                return
-        elif not on and self.shorted < 2:
-            return  # before the first contacts nothing tells what "off" would look like
-        self.samples += 1
+                    expected.append(-(d_b * (a + 2.0 * cw) - d_b * d_b * cw))
+        # (The short's side of zero is taken as below it, where a driving motor's short lies.
+        # Where Model A meets a reversed current, braking or a turn's inner wheels, its
+        # residual lies above; judging that side by the model the contacts fit was tried, and a
+        # slowly growing Model B short that they fitted as A then had its excursions above
+        # zero taken for contacts and was flagged intermittent.)
+        z_sample = -residual_v / sample_sigma if sample_sigma > 0.0 else 0.0
+        z_mean = -residual_v_judged / sigma_v if sigma_v > 0.0 else 0.0
+        # Shorted: the sample alone says so, or the mean says so and the sample lies a sigma of
+        # its own out.
+        on = z_sample > c.on_sigma or (z_mean > c.on_sigma and z_sample > 1.0)
         if not on:
-            self._off_z += residual_v / sigma_v if sigma_v > 0 else 0.0
+            if not expected:
+                return  # before the first contacts nothing tells what "off" would look like
+            if z_mean < -c.on_sigma:
+                # Far on the other side of zero: no break, whatever it is. A Model A short
+                # meeting a reversed current (braking, a turn's inner wheels) lies there, and
+                # such samples had been counted as breaks of a steady short.
+                return
+            if smoothed and z_mean > 0.5 * c.on_sigma:
+                # Judged by means, "off" only where the mean lies within half the threshold
+                # of zero on the short's side; in between a sample is neither. The mean of a
+                # contact's last samples still says shorted a sample or two after the contact
+                # broke, and a steady short near the threshold would flicker off on every
+                # sample the noise lifts (a Model A 20 % short at 0.5 A, its means at the
+                # threshold, was flagged intermittent). (Judged alone, such samples are
+                # counted off: the separation test below then tells a flicker from breaks.)
+                return
+            # Not shorted, or shorted where the short cannot show (little current, a stop):
+            # a sample counts as "off" only where the short seen so far would stand out. Model
+            # A's size alone, for a Model B 5 % short, said it should stand out at low speed
+            # where it does not, and a steady short was flagged intermittent for 9 s.
+            if smoothed and not baseline_frozen:
+                # Judged by means, a break counts only while the baseline is held: a growing
+                # short's bursts of the test, each against a baseline that had followed the
+                # short so far, fall back to zero between them, and the means' smaller sigma
+                # counted those samples as breaks (a Model A short growing at 0.5 %/s on an
+                # encoder rover was flagged intermittent by turns).
+                return
+            if min(abs(e) for e in expected) < (c.on_sigma + c.off_margin_sigma) * sigma_v:
+                return
+        self.samples += 1
+        # (z sums with the short's side negative, as the separation test reads them)
+        if not on:
+            self._off_z -= z_mean
         else:
-            self._on_z += residual_v / sigma_v if sigma_v > 0 else 0.0
+            self._on_z -= z_mean
         if on:
             self.last_on_t_s = t_s
             self.shorted += 1
-            a = resistance_ohm * current_a
-            cw = emf_v_s_rad * speed_rad_s
             p = a + 2.0 * cw
             self._ee += residual_v * residual_v
-            self._ss += sigma_v * sigma_v
+            self._ss += sample_var
             self._ea += residual_v * a
             self._aa += a * a
             self._ep += residual_v * p
