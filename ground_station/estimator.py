@@ -541,23 +541,26 @@ class ResistanceDrift:
         tol = m.tolerance_rel
         return k_ref >= m.emf_band_v_s_rad()[0] and ref >= (1.0 - tol) / (1.0 + tol)
 
-    def reference_shortfall(self) -> float:
-        """How far the reference's ``q`` lies below the widest healthy pair of motors'
-        spread, as a Model A delta against the others (0 for a healthy reference): a short
-        already there when the reference was learnt."""
+    def reference_shortfall(self, decide_sigma: float = 4.0) -> float:
+        """The reference's shortfall against the others' median R, ``1 - q``, as a Model A
+        delta, where its ``q`` lies below the widest healthy pair of motors' spread by
+        ``decide_sigma`` of its own sigma (a short already there when the reference was
+        learnt); else 0. (A reference just below the spread may be two motors at the ends of
+        their tolerance: composing its whole shortfall there would add 0.1 to delta.)"""
         ref = self.reference
         tol = self.motor.tolerance_rel
-        if ref is None or ref >= (1.0 - tol) / (1.0 + tol):
+        if ref is None or (1.0 - tol) / (1.0 + tol) - ref < decide_sigma * self.reference_sigma:
             return 0.0
         return max(1.0 - ref, 0.0)
 
-    def _against_peers(self, a: Assessment, max_ratio: float) -> Assessment:
+    def _against_peers(self, a: Assessment, max_ratio: float,
+                       decide_sigma: float) -> Assessment:
         """A Model A verdict of the test against the reference, with its delta composed with
         the reference's own shortfall against the others (:meth:`reference_shortfall`): a short
         present at power-on had made the reference, and a delta against it alone read 0.0
         while the wheel stayed 26 % below its peers (the held verdict kept the relative delta
         it tests with; only what is returned is composed)."""
-        base = self.reference_shortfall()
+        base = self.reference_shortfall(decide_sigma)
         if base <= 0.0 or a.model is not ShortModel.A or a.ratio is None:
             return a
         ratio = 1.0 - (1.0 - base) * (1.0 - a.ratio)
@@ -684,7 +687,7 @@ class ResistanceDrift:
                                                held.z_resistance, 0.0, held.ambient_bound,
                                                relative=True, decided=held.decided)
                             self._held = held
-                    return self._against_peers(held, max_ratio)
+                    return self._against_peers(held, max_ratio, decide_sigma)
             share = r_h * i / (r_h * i + 2.0 * k_ref * abs(w))
             if z_ref < 0.0:
                 self._share_lo = None
@@ -736,7 +739,7 @@ class ResistanceDrift:
                 self._held = _assessment(model, min(max(ratio, 0.0), max_ratio), s_d, z_ref,
                                          0.0, not est.temperature_known, relative=True,
                                          decided=decided)
-                return self._against_peers(self._held, max_ratio)
+                return self._against_peers(self._held, max_ratio, decide_sigma)
             self._held = None
         spread = (1.0 - tol) / (1.0 + tol) * (1.0 - allowance)
         z_spread = (spread - q) / s_q if s_q > 0.0 else 0.0

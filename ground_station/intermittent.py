@@ -21,6 +21,11 @@ from dataclasses import dataclass
 
 from protocols.domain import ShortModel
 
+#: A lag-one correlation of the residual's noise at or below this says its speed is an
+#: encoder's count difference (about -0.5; uncorrelated noise learns a few hundredths either
+#: side of zero).
+_TELESCOPING_RHO = -0.25
+
 
 @dataclass(frozen=True)
 class IntermittencyConfig:
@@ -77,8 +82,8 @@ class IntermittencyTracker:
                baseline_frozen: bool = True) -> None:
         """One sample of the episode: residual and its sigma against the frozen baseline.
 
-        Where the noise's lag-one correlation ``noise_rho`` is negative (an encoder's count
-        difference: its errors telescope, and the sum of ``n`` such speeds errs by two
+        Where the noise's lag-one correlation ``noise_rho`` is -0.25 or below (an encoder's
+        count difference: its errors telescope, and the sum of ``n`` such speeds errs by two
         readings' worth), the sample is judged by the mean of the latest ``smooth_samples``
         residuals, against that mean's own sigma: the part of ``sigma_v`` that is not noise
         (the baseline's own uncertainty, common to neighbouring samples) whole, the noise part
@@ -98,7 +103,7 @@ class IntermittencyTracker:
         recent = self._recent
         recent.append(residual_v)
         n = len(recent)
-        if n > 1 and noise_rho < 0.0:
+        if n > 1 and noise_rho <= _TELESCOPING_RHO:
             mean_v = sum(recent) / n
             rho = max(noise_rho, -0.5)
             gain = max((1.0 + 2.0 * rho * (n - 1) / n) / n, 1.0 / (n * n))
@@ -113,17 +118,6 @@ class IntermittencyTracker:
         sample_sigma = math.sqrt(sample_var)
         a = resistance_ohm * current_a
         cw = emf_v_s_rad * speed_rad_s
-        # The short's size here under each model the contacts so far may fit (both, while they
-        # cannot tell), or none before the first contacts.
-        expected: list[float] = []
-        if self.shorted >= 2 and self._aa > 0.0:
-            model = self.choose()
-            if model is not ShortModel.B:
-                expected.append(self._ea / self._aa * a)  # Model A: -delta R I
-            if model is not ShortModel.A:
-                d_b = self.ratio(ShortModel.B)
-                if d_b is not None:
-                    expected.append(-(d_b * (a + 2.0 * cw) - d_b * d_b * cw))
         # (The short's side of zero is taken as below it, where a driving motor's short lies.
         # Where Model A meets a reversed current, braking or a turn's inner wheels, its
         # residual lies above; judging that side by the model the contacts fit was tried, and a
@@ -134,13 +128,28 @@ class IntermittencyTracker:
         # Shorted: the sample alone says so, or the mean says so and the sample lies a sigma of
         # its own out.
         on = z_sample > c.on_sigma or (z_mean > c.on_sigma and z_sample > 1.0)
+        # The short's size here under each model the contacts so far may fit (both, while they
+        # cannot tell), or none before the first contacts (only a sample not shorted needs it).
+        expected: list[float] = []
+        if not on and self.shorted >= 2 and self._aa > 0.0:
+            model = self.choose()
+            if model is not ShortModel.B:
+                expected.append(self._ea / self._aa * a)  # Model A: -delta R I
+            if model is not ShortModel.A:
+                d_b = self.ratio(ShortModel.B)
+                if d_b is not None:
+                    expected.append(-(d_b * (a + 2.0 * cw) - d_b * d_b * cw))
         if not on:
             if not expected:
                 return  # before the first contacts nothing tells what "off" would look like
-            if z_mean < -c.on_sigma:
-                # Far on the other side of zero: no break, whatever it is. A Model A short
-                # meeting a reversed current (braking, a turn's inner wheels) lies there, and
-                # such samples had been counted as breaks of a steady short.
+            if smoothed and z_mean < -c.on_sigma:
+                # Judged by means, far on the other side of zero is no break, whatever it is.
+                # A Model A short meeting a reversed current (braking, a turn's inner wheels)
+                # lies there, and the means' smaller sigma counted such samples as breaks of a
+                # growing short (flagged intermittent by turns). (Judged alone, they are
+                # counted off as they always were: the rover twin's intermittent A 30 %, duty
+                # 0.5, then reads 0.2-0.8, and without them 0.84, as the duty's count of
+                # shorted samples, at 3 sigma, outnumbers that of breaks, at 4.5.)
                 return
             if smoothed and z_mean > 0.5 * c.on_sigma:
                 # Judged by means, "off" only where the mean lies within half the threshold
