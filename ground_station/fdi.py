@@ -116,8 +116,11 @@ def _corrupt_lifecycle() -> LifecycleConfig:
 _PSEUDO_STEP_S = 0.1
 _PSEUDO_MIN = 5
 #: The wheels keep at least this many recent samples for the torque balance, and as many more
-#: as its last look needs (:meth:`RoverFdi._recent_horizon_s`).
+#: as its last look needs (:func:`_recent_horizon_s`).
 _RECENT_MIN = 512
+#: A look of the torque balance may come this long after its time (s): it is taken with the
+#: next sample the wheel's judgement sees, which may come later.
+_LOOK_SLACK_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -301,6 +304,7 @@ def _recent_horizon_s(config: FdiConfig) -> float:
     fell back to the steady-driving spread, and a rover starting a climb 2 s after a growing
     Model A short's change point read as Model B at 258 nats.)"""
     span = max(config.torque_after_s, config.torque_final_s, config.torque_late_s)
+    span += _LOOK_SLACK_S
     return 2.0 * span + 2.0 * config.torque_before_s + 2.0 * _PSEUDO_STEP_S
 
 

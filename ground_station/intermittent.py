@@ -75,6 +75,8 @@ class IntermittencyTracker:
         self._ee = self._ss = 0.0
         self._on_z = self._off_z = 0.0  # sums of the smoothed residual / its sigma
         self._recent: deque[float] = deque(maxlen=self.config.smooth_samples)
+        self._recent_t_s = -math.inf  # the latest sample's time and step
+        self._recent_step_s = math.inf
 
     def update(self, t_s: float, residual_v: float, sigma_v: float, current_a: float,
                speed_rad_s: float, resistance_ohm: float, emf_v_s_rad: float, *,
@@ -87,7 +89,8 @@ class IntermittencyTracker:
         readings' worth), the sample is judged by the mean of the latest ``smooth_samples``
         residuals, against that mean's own sigma: the part of ``sigma_v`` that is not noise
         (the baseline's own uncertainty, common to neighbouring samples) whole, the noise part
-        ``noise_v`` divided by what the correlation allows, down to ``n^2`` at -0.5. A 24 V
+        ``noise_v`` (without it, none of it) divided by what the correlation allows, down to
+        ``n^2`` at -0.5. A 24 V
         motor's Model A 25 % short at 1 A lay 2.6 noise sigmas out per sample, and its contacts
         were never told from its breaks: reported as a steady 11 % short. Other noise gains no
         more than ``n`` by a mean, and each sample is judged alone: with that gain a growing
@@ -101,6 +104,14 @@ class IntermittencyTracker:
         c = self.config
         sample_var = sigma_v * sigma_v  # (the fits in choose() are per sample)
         recent = self._recent
+        # The mean is of consecutive samples: a count difference's errors telescope only
+        # between neighbours, so a step half again as long as the one before (a lost frame,
+        # a gap, samples the episode did not see) starts it again.
+        step = t_s - self._recent_t_s
+        if not step <= 1.5 * self._recent_step_s:
+            recent.clear()
+        self._recent_step_s = step if step > 0.0 else self._recent_step_s
+        self._recent_t_s = t_s
         recent.append(residual_v)
         n = len(recent)
         if n > 1 and noise_rho <= _TELESCOPING_RHO:
@@ -108,7 +119,7 @@ class IntermittencyTracker:
             rho = max(noise_rho, -0.5)
             gain = max((1.0 + 2.0 * rho * (n - 1) / n) / n, 1.0 / (n * n))
             var = sigma_v * sigma_v
-            noise2 = var if noise_v is None else min(noise_v * noise_v, var)
+            noise2 = 0.0 if noise_v is None else min(noise_v * noise_v, var)
             sigma_v = math.sqrt(var - noise2 + noise2 * gain)
             residual_v_judged = mean_v
             smoothed = True
