@@ -61,14 +61,14 @@ def test_a_turn_just_before_the_change_widens_the_spread() -> None:
     assert 0.0 < turning < 0.2 * steady
 
 
-def _late_llr(turn_s: tuple[float, float] | None, rate_hz: float) -> float:
+def _late_llr(turn_s: tuple[float, float] | None, rate_hz: float, late_s: float = 0.0) -> float:
     """The balance's last look (torque_late_s after a change at 6 s) of a rover fed through
     :meth:`RoverFdi.on_sample` at ``rate_hz``: wheel 2 draws a Model B 10 % short's current
     from the change on; within ``turn_s`` the left wheels swing (a turn) several seconds
     before it, where the last look measures the drive's own spread."""
     fdi = RoverFdi("r1")
     change_s = 6.0
-    look_s = change_s + fdi.config.torque_late_s
+    look_s = change_s + fdi.config.torque_late_s + late_s
     t = np.arange(0.0, look_s + 1e-9, 1.0 / rate_hz)
     for k, t_k in enumerate(t.tolist()):
         for wheel in (1, 2, 3, 4):
@@ -94,6 +94,8 @@ def test_the_last_look_measures_the_drives_spread_at_any_rate(rate_hz: float) ->
     turning = _late_llr((2.6, 4.0), rate_hz)
     assert steady > 3.0
     assert 0.0 < turning < 0.2 * steady
+    # A look taken half a second after its time (the next sample the judgement sees) too.
+    assert 0.0 < _late_llr((2.1, 4.0), rate_hz, late_s=0.5) < 0.2 * _late_llr(None, rate_hz, 0.5)
 
 
 @pytest.mark.parametrize(("model", "ratio", "rep"), [("A", 0.3, 0), ("A", 0.3, 4),
