@@ -537,9 +537,12 @@ class ResistanceDrift:
         ref, k_ref = self.reference, self.emf_reference
         if ref is None or k_ref is None:
             return False
-        m = self.motor
-        tol = m.tolerance_rel
-        return k_ref >= m.emf_band_v_s_rad()[0] and ref >= (1.0 - tol) / (1.0 + tol)
+        return k_ref >= self.motor.emf_band_v_s_rad()[0] and ref >= self._pair_spread()
+
+    def _pair_spread(self) -> float:
+        """The lowest ratio of two healthy motors' R, ``(1 - tol) / (1 + tol)``."""
+        tol = self.motor.tolerance_rel
+        return (1.0 - tol) / (1.0 + tol)
 
     def reference_shortfall(self, decide_sigma: float = 4.0) -> float:
         """The reference's shortfall against the others' median R, ``1 - q``, as a Model A
@@ -548,8 +551,7 @@ class ResistanceDrift:
         learnt); else 0. (A reference just below the spread may be two motors at the ends of
         their tolerance: composing its whole shortfall there would add 0.1 to delta.)"""
         ref = self.reference
-        tol = self.motor.tolerance_rel
-        if ref is None or (1.0 - tol) / (1.0 + tol) - ref < decide_sigma * self.reference_sigma:
+        if ref is None or self._pair_spread() - ref < decide_sigma * self.reference_sigma:
             return 0.0
         return max(1.0 - ref, 0.0)
 
@@ -741,7 +743,7 @@ class ResistanceDrift:
                                          decided=decided)
                 return self._against_peers(self._held, max_ratio, decide_sigma)
             self._held = None
-        spread = (1.0 - tol) / (1.0 + tol) * (1.0 - allowance)
+        spread = self._pair_spread() * (1.0 - allowance)
         z_spread = (spread - q) / s_q if s_q > 0.0 else 0.0
         if z_spread >= decide_sigma:
             # Outside any healthy pair: delta against the others, up to their spread.

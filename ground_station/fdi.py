@@ -325,11 +325,10 @@ class _Wheel:
         self.silent = False
         self.frames = 0
         self.stale = 0
-        #: (t, I, w) of the recent samples: at least _RECENT_MIN, and all of the last
-        #: ``recent_horizon_s`` (the torque balance's windows and the earlier moments it
+        #: (t, I, w) of the recent samples: at least _RECENT_MIN, and all within the rover's
+        #: ``_recent_horizon_s`` (the torque balance's windows and the earlier moments it
         #: measures the spread at).
         self.recent: deque[tuple[float, float, float]] = deque()
-        self.recent_horizon_s = _recent_horizon_s(config)
         self.torque_change: float | None = None  # change point the torque balance refers to
         self.torque_llr: float | None = None  # ln p(balance | B) / p(balance | A), or None
         self.torque_tried = False
@@ -412,6 +411,7 @@ class RoverFdi:
         self._model_margin = cfg.detector.model_margin
         self._odds_cap = cfg.electrical_odds_cap
         self._gate_fraction = cfg.detector.gate_fraction
+        self._recent_horizon_s = _recent_horizon_s(cfg)
         # The torque balance's looks, in seconds after the change point (see _model_choice).
         looks: tuple[float, ...] = (cfg.torque_after_s, cfg.torque_final_s)
         if cfg.torque_late_s > cfg.torque_final_s:
@@ -471,7 +471,7 @@ class RoverFdi:
         recent = ws.recent
         recent.append((t_s, current_a, speed_rad_s))
         if len(recent) > _RECENT_MIN:
-            horizon = t_s - ws.recent_horizon_s
+            horizon = t_s - self._recent_horizon_s
             while len(recent) > _RECENT_MIN and recent[0][0] < horizon:
                 recent.popleft()
         if t_last is None or t_s > t_last:

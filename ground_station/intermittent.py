@@ -90,19 +90,17 @@ class IntermittencyTracker:
         residuals, against that mean's own sigma: the part of ``sigma_v`` that is not noise
         (the baseline's own uncertainty, common to neighbouring samples) whole, the noise part
         ``noise_v`` (without it, none of it) divided by what the correlation allows, down to
-        ``n^2`` at -0.5. A 24 V
-        motor's Model A 25 % short at 1 A lay 2.6 noise sigmas out per sample, and its contacts
-        were never told from its breaks: reported as a steady 11 % short. Other noise gains no
-        more than ``n`` by a mean, and each sample is judged alone: with that gain a growing
-        short's samples held open by the parameter estimate, against a baseline that had
-        followed the short, were counted as breaks (a growing Model B short was flagged
-        intermittent at delta 0.012).
+        ``n^2`` at -0.5. A 24 V motor's Model A 25 % short at 1 A lay 2.6 noise sigmas out per
+        sample, and its contacts were never told from its breaks: reported as a steady 11 %
+        short. Other noise gains no more than ``n`` by a mean, and each sample is judged alone:
+        with that gain a growing short's samples held open by the parameter estimate, against
+        a baseline that had followed the short, were counted as breaks (a growing Model B
+        short was flagged intermittent at delta 0.012).
 
         ``baseline_frozen``: whether the sequential test holds its baseline (its statistic at
         or above the gate). Where it does not, samples judged by means are no break.
         """
         c = self.config
-        sample_var = sigma_v * sigma_v  # (the fits in choose() are per sample)
         recent = self._recent
         # The mean is of consecutive samples: a count difference's errors telescope only
         # between neighbours, so a step half again as long as the one before (a lost frame,
@@ -114,19 +112,16 @@ class IntermittencyTracker:
         self._recent_t_s = t_s
         recent.append(residual_v)
         n = len(recent)
-        if n > 1 and noise_rho <= _TELESCOPING_RHO:
-            mean_v = sum(recent) / n
+        smoothed = n > 1 and noise_rho <= _TELESCOPING_RHO
+        if smoothed:
             rho = max(noise_rho, -0.5)
             gain = max((1.0 + 2.0 * rho * (n - 1) / n) / n, 1.0 / (n * n))
             var = sigma_v * sigma_v
             noise2 = 0.0 if noise_v is None else min(noise_v * noise_v, var)
-            sigma_v = math.sqrt(var - noise2 + noise2 * gain)
-            residual_v_judged = mean_v
-            smoothed = True
+            judged_v = sum(recent) / n
+            judged_sigma_v = math.sqrt(var - noise2 + noise2 * gain)
         else:
-            residual_v_judged = residual_v
-            smoothed = False
-        sample_sigma = math.sqrt(sample_var)
+            judged_v, judged_sigma_v = residual_v, sigma_v
         a = resistance_ohm * current_a
         cw = emf_v_s_rad * speed_rad_s
         # (The short's side of zero is taken as below it, where a driving motor's short lies.
@@ -134,55 +129,51 @@ class IntermittencyTracker:
         # residual lies above; judging that side by the model the contacts fit was tried, and a
         # slowly growing Model B short that they fitted as A then had its excursions above
         # zero taken for contacts and was flagged intermittent.)
-        z_sample = -residual_v / sample_sigma if sample_sigma > 0.0 else 0.0
-        z_mean = -residual_v_judged / sigma_v if sigma_v > 0.0 else 0.0
+        z_sample = -residual_v / sigma_v if sigma_v > 0.0 else 0.0
+        z_mean = -judged_v / judged_sigma_v if judged_sigma_v > 0.0 else 0.0
         # Shorted: the sample alone says so, or the mean says so and the sample lies a sigma of
         # its own out.
         on = z_sample > c.on_sigma or (z_mean > c.on_sigma and z_sample > 1.0)
-        # The short's size here under each model the contacts so far may fit (both, while they
-        # cannot tell), or none before the first contacts (only a sample not shorted needs it).
-        expected: list[float] = []
-        if not on and self.shorted >= 2 and self._aa > 0.0:
+        if not on:
+            if self.shorted < 2 or self._aa <= 0.0:
+                return  # before the first contacts nothing tells what "off" would look like
+            if smoothed and (z_mean < -c.on_sigma or z_mean > 0.5 * c.on_sigma
+                             or not baseline_frozen):
+                # Judged by means, a sample is a break only where its mean lies within half the
+                # threshold of zero, and while the test holds its baseline; otherwise neither:
+                # - far on the other side of zero lies a Model A short meeting a reversed
+                #   current (braking, a turn's inner wheels), and the means' smaller sigma
+                #   counted such samples as breaks of a growing short (flagged intermittent by
+                #   turns);
+                # - between, the mean of a contact's last samples still says shorted a sample
+                #   or two after the contact broke, and a steady short near the threshold
+                #   would flicker off on every sample the noise lifts (a Model A 20 % short at
+                #   0.5 A, its means at the threshold, was flagged intermittent);
+                # - a growing short's bursts of the test, each against a baseline that had
+                #   followed the short so far, fall back to zero between them (a Model A short
+                #   growing at 0.5 %/s on an encoder rover was flagged intermittent by turns).
+                # (Judged alone, such samples are counted off as they always were: the rover
+                # twin's intermittent A 30 %, duty 0.5, then reads 0.2-0.8, and without those
+                # of its brakings 0.84, as the duty's count of shorted samples, at 3 sigma,
+                # outnumbers that of breaks, at 4.5; the separation test below tells a flicker
+                # from breaks.)
+                return
+            # Not shorted, or shorted where the short cannot show (little current, a stop):
+            # a sample counts as "off" only where the short seen so far would stand out, as the
+            # model its shorted samples fit would show it here (both, while they cannot tell:
+            # the smaller). Model A's size alone, for a Model B 5 % short, said it should stand
+            # out at low speed where it does not, and a steady short was flagged intermittent
+            # for 9 s.
             model = self.choose()
+            expected: float | None = None
             if model is not ShortModel.B:
-                expected.append(self._ea / self._aa * a)  # Model A: -delta R I
+                expected = abs(self._ea / self._aa * a)  # Model A: delta R I
             if model is not ShortModel.A:
                 d_b = self.ratio(ShortModel.B)
                 if d_b is not None:
-                    expected.append(-(d_b * (a + 2.0 * cw) - d_b * d_b * cw))
-        if not on:
-            if not expected:
-                return  # before the first contacts nothing tells what "off" would look like
-            if smoothed and z_mean < -c.on_sigma:
-                # Judged by means, far on the other side of zero is no break, whatever it is.
-                # A Model A short meeting a reversed current (braking, a turn's inner wheels)
-                # lies there, and the means' smaller sigma counted such samples as breaks of a
-                # growing short (flagged intermittent by turns). (Judged alone, they are
-                # counted off as they always were: the rover twin's intermittent A 30 %, duty
-                # 0.5, then reads 0.2-0.8, and without them 0.84, as the duty's count of
-                # shorted samples, at 3 sigma, outnumbers that of breaks, at 4.5.)
-                return
-            if smoothed and z_mean > 0.5 * c.on_sigma:
-                # Judged by means, "off" only where the mean lies within half the threshold
-                # of zero on the short's side; in between a sample is neither. The mean of a
-                # contact's last samples still says shorted a sample or two after the contact
-                # broke, and a steady short near the threshold would flicker off on every
-                # sample the noise lifts (a Model A 20 % short at 0.5 A, its means at the
-                # threshold, was flagged intermittent). (Judged alone, such samples are
-                # counted off: the separation test below then tells a flicker from breaks.)
-                return
-            # Not shorted, or shorted where the short cannot show (little current, a stop):
-            # a sample counts as "off" only where the short seen so far would stand out. Model
-            # A's size alone, for a Model B 5 % short, said it should stand out at low speed
-            # where it does not, and a steady short was flagged intermittent for 9 s.
-            if smoothed and not baseline_frozen:
-                # Judged by means, a break counts only while the baseline is held: a growing
-                # short's bursts of the test, each against a baseline that had followed the
-                # short so far, fall back to zero between them, and the means' smaller sigma
-                # counted those samples as breaks (a Model A short growing at 0.5 %/s on an
-                # encoder rover was flagged intermittent by turns).
-                return
-            if min(abs(e) for e in expected) < (c.on_sigma + c.off_margin_sigma) * sigma_v:
+                    e_b = abs(d_b * (a + 2.0 * cw) - d_b * d_b * cw)
+                    expected = e_b if expected is None else min(expected, e_b)
+            if expected is None or expected < (c.on_sigma + c.off_margin_sigma) * judged_sigma_v:
                 return
         self.samples += 1
         # (z sums with the short's side negative, as the separation test reads them)
@@ -195,7 +186,7 @@ class IntermittencyTracker:
             self.shorted += 1
             p = a + 2.0 * cw
             self._ee += residual_v * residual_v
-            self._ss += sample_var
+            self._ss += sigma_v * sigma_v
             self._ea += residual_v * a
             self._aa += a * a
             self._ep += residual_v * p
