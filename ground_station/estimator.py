@@ -469,6 +469,17 @@ class DriftConfig:
     excitation_min: float = 0.03
     #: The fall has begun once the test's z exceeds this (and ended when it drops below 0).
     fall_sigma: float = 2.0
+    #: The most a point's own uncertainty may amount to, in units of delta, for its fall to
+    #: count as how far R has fallen (``last_ratio``): the estimate's 1-sigma, Ke's wander and
+    #: ``point_floor_rel``, in quadrature, over ``r_h I``. Near zero current that grows
+    #: without bound (a braking wheel's 0.03 A read a healthy motor's Ke wander as a fall of
+    #: 0.79, and an abrupt Model B 10 % short right after it was taken for a ramp and
+    #: reported at 0.036).
+    point_sigma_max: float = 0.05
+    #: A voltage error that does not scale with the current (a brush drop, a bridge's dead
+    #: time), relative to ``R * rated current``: it flips with the current's sign, so a
+    #: healthy wheel braking at 0.22 A read as 9 % fallen and driving at 0.16 A as 11 % risen.
+    point_floor_rel: float = 0.01
 
 
 class ResistanceDrift:
@@ -493,8 +504,9 @@ class ResistanceDrift:
         self.config = config or DriftConfig()
         self.reference: float | None = None
         self.reference_sigma = 0.0
-        #: The shorted fraction (Model A) the latest judgement saw, confident or not (0 before
-        #: the reference).
+        #: The shorted fraction (Model A) the latest judgement saw at an operating point that
+        #: tells it (``DriftConfig.point_sigma_max``), confident or not (0 before the
+        #: reference or such a point).
         self.last_ratio = 0.0
         self._ref_n = 0
         self._ref_w = self._ref_wq = self._ref_wk = self._ref_sk = self._ref_wc = 0.0
@@ -666,7 +678,11 @@ class ResistanceDrift:
             # Heat may lower R by the allowance; Ke's estimate wanders by the floor.
             slack = allowance * r_h * i + c.emf_floor_rel * k_ref * abs(w)
             ratio = d / (r_h * i)
-            self.last_ratio = ratio
+            floor_v = c.point_floor_rel * r_h * self.motor.rated_current_a
+            wander_v = c.emf_floor_rel * k_ref * w
+            if (max(var, 0.0) + wander_v * wander_v + floor_v * floor_v
+                    <= (c.point_sigma_max * r_h * i) ** 2):
+                self.last_ratio = ratio
             z_ref = (d - slack) / math.sqrt(max(var, 1e-18))
             held = self._held
             if z_ref < 0.0 and standing is not None and held is not None \

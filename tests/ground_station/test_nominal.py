@@ -304,6 +304,25 @@ def test_a_reference_learnt_on_a_shorted_wheel_sizes_delta_against_the_peers() -
     assert healthy.reference_shortfall() == 0.0
 
 
+def test_how_far_r_has_fallen_is_read_only_where_the_current_tells_it() -> None:
+    # A healthy wheel learnt at 0.8 A. Its Ke estimate then wanders 0.3 % low (well inside
+    # what the estimate does on a healthy drive), and it brakes at 0.03 A: in units of
+    # r_h I that wander is a "fall" of 0.26, and a voltage error that does not scale with
+    # the current (a brush drop, dead time) would be another. Neither is how far R fell:
+    # last_ratio keeps what the last point that tells it said.
+    drift = ResistanceDrift()
+    _judge_series(drift, [4.0] * 30, points=POINTS[1:])
+    told = drift.last_ratio
+    assert told == pytest.approx(0.0, abs=1e-9)
+    drift.judge(_est(4.0, 0.35 * 0.997), 4.0, 0.01, 0.02, 0.03, 10.0)
+    assert drift.last_ratio == told
+    drift.judge(_est(4.0, 0.35 * 0.997), 4.0, 0.01, 0.02, -0.2, 10.0)
+    assert drift.last_ratio == told
+    # A real fall at a point with current: read.
+    drift.judge(_est(3.4, 0.35), 4.0, 0.01, 0.02, *POINTS[1])
+    assert drift.last_ratio == pytest.approx(0.15, abs=1e-9)
+
+
 def test_heat_widens_what_the_drift_judge_accepts() -> None:
     drift = ResistanceDrift()
     _judge_series(drift, [4.0] * 30)
