@@ -504,9 +504,10 @@ class ResistanceDrift:
         self.config = config or DriftConfig()
         self.reference: float | None = None
         self.reference_sigma = 0.0
-        #: The shorted fraction (Model A) the latest judgement saw at an operating point that
-        #: tells it (``DriftConfig.point_sigma_max``), confident or not (0 before the
-        #: reference or such a point).
+        #: How far R has fallen (Model A's delta) as the latest judgement at an operating point
+        #: that tells it (``DriftConfig.point_sigma_max``) saw it: 0 where that fall is within
+        #: what heat allows (the fall has not begun, ``fall_sigma``), and before the reference
+        #: or such a point.
         self.last_ratio = 0.0
         self._ref_n = 0
         self._ref_w = self._ref_wq = self._ref_wk = self._ref_sk = self._ref_wc = 0.0
@@ -678,12 +679,18 @@ class ResistanceDrift:
             # Heat may lower R by the allowance; Ke's estimate wanders by the floor.
             slack = allowance * r_h * i + c.emf_floor_rel * k_ref * abs(w)
             ratio = d / (r_h * i)
+            z_ref = (d - slack) / math.sqrt(max(var, 1e-18))
             floor_v = c.point_floor_rel * r_h * self.motor.rated_current_a
             wander_v = c.emf_floor_rel * k_ref * w
-            if (max(var, 0.0) + wander_v * wander_v + floor_v * floor_v
-                    <= (c.point_sigma_max * r_h * i) ** 2):
-                self.last_ratio = ratio
-            z_ref = (d - slack) / math.sqrt(max(var, 1e-18))
+            u_v = math.sqrt(max(var, 0.0) + wander_v * wander_v + floor_v * floor_v)
+            if u_v <= c.point_sigma_max * r_h * i:
+                # A point that tells how far R fell: as far as it fell where that is beyond
+                # what heat allows (the fall has begun; the hysteresis is the one below), else
+                # not at all (a 25 Hz rover's healthy wheel read 5-9 % below its start at
+                # operating points its reference was not learnt at, and its abrupt Model B
+                # 20 % short was taken for a ramp and named A 0.35).
+                begun = z_ref >= c.fall_sigma or (self._share_lo is not None and z_ref >= 0.0)
+                self.last_ratio = ratio if begun else 0.0
             held = self._held
             if z_ref < 0.0 and standing is not None and held is not None \
                     and held.model is standing and held.ratio is not None:

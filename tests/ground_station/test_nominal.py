@@ -318,7 +318,11 @@ def test_how_far_r_has_fallen_is_read_only_where_the_current_tells_it() -> None:
     assert drift.last_ratio == told
     drift.judge(_est(4.0, 0.35 * 0.997), 4.0, 0.01, 0.02, -0.2, 10.0)
     assert drift.last_ratio == told
-    # A real fall at a point with current: read.
+    # A fall at a point with current, but within what heat allows (a winding that has been
+    # 50 K hotter, cooling): R has not fallen as far as a short is concerned.
+    drift.judge(_est(3.6, 0.35), 4.0, 0.01, 0.2, *POINTS[1])
+    assert drift.last_ratio == 0.0
+    # Beyond it: read.
     drift.judge(_est(3.4, 0.35), 4.0, 0.01, 0.02, *POINTS[1])
     assert drift.last_ratio == pytest.approx(0.15, abs=1e-9)
 

@@ -25,7 +25,7 @@ pytestmark = pytest.mark.slow
 
 #: The scenarios the tests replay, per motor set; each set is simulated in one batch.
 SCENARIOS = {"table1": ("healthy_cold_climb", "healthy_200hz", "healthy_25hz",
-                        "b20_poweron_w1"),
+                        "b20_poweron_w1", "b20_abrupt_25hz_w3"),
              "v24": ("healthy_rough",)}
 Logs = dict[tuple[str, str], tuple[dict, Path | None]]
 
@@ -80,3 +80,18 @@ def test_a_model_b_short_from_power_on_is_sized_and_the_other_wheels_stay_quiet(
     assert first.model == "B"
     assert first.ratio is not None and abs(first.ratio - 0.2) <= 0.05
     assert first.t - entry["epoch"] - entry["first_motion_s"] <= 5.0
+
+
+def test_an_abrupt_short_after_a_healthy_drive_that_read_low_is_no_ramp(logs: Logs) -> None:
+    # At 25 Hz a healthy wheel reads 5-9 % below its own start at operating points its
+    # reference was not learnt at (the lagging count difference), all within what heat
+    # allows. That is no fall under way: the Model B 20 % short at 25 s is a step for the
+    # change test to name. Taken for a ramp, the fall's fit named it A 0.35, then A 0.60.
+    shorts, entry = _replayed(logs, "b20_abrupt_25hz_w3", "table1")
+    assert {r.wheel for r in shorts} == {3}
+    fault = entry["faults"][0]
+    named = [r for r in shorts if r.state in (AlertState.CONFIRMED, AlertState.UPDATED)]
+    assert named and named[0].state is AlertState.CONFIRMED
+    assert named[0].t - entry["epoch"] - fault["onset_s"] <= 1.0
+    assert all(r.model == "B" for r in named)
+    assert all(r.ratio is not None and abs(r.ratio - 0.2) <= 0.05 for r in named)
