@@ -471,10 +471,11 @@ class DriftConfig:
     fall_sigma: float = 2.0
     #: The most a point's own uncertainty may amount to, in units of delta, for its fall to
     #: count as how far R has fallen (``last_ratio``): the estimate's 1-sigma, Ke's wander and
-    #: ``point_floor_rel``, in quadrature, over ``r_h I``. Near zero current that grows
-    #: without bound (a braking wheel's 0.03 A read a healthy motor's Ke wander as a fall of
-    #: 0.79, and an abrupt Model B 10 % short right after it was taken for a ramp and
-    #: reported at 0.036).
+    #: ``point_floor_rel``, in quadrature, over ``r_h I`` (so no point below
+    #: ``point_floor_rel / point_sigma_max`` of the rated current tells it: 0.32 A for
+    #: Table I). Near zero current that grows without bound (a braking wheel's 0.03 A read
+    #: a healthy motor's Ke wander as a fall of 0.79, and an abrupt Model B 10 % short right
+    #: after it was taken for a ramp and reported at 0.036).
     point_sigma_max: float = 0.05
     #: A voltage error that does not scale with the current (a brush drop, a bridge's dead
     #: time), relative to ``R * rated current``: it flips with the current's sign, so a
@@ -505,10 +506,12 @@ class ResistanceDrift:
         self.reference: float | None = None
         self.reference_sigma = 0.0
         #: How far R has fallen (Model A's delta) as the latest judgement at an operating point
-        #: that tells it (``DriftConfig.point_sigma_max``) saw it: 0 where that fall is within
-        #: what heat allows (the fall has not begun, ``fall_sigma``), and before the reference
-        #: or such a point.
+        #: that tells it (``DriftConfig.point_sigma_max``) saw it: 0 until the fall has begun
+        #: beyond what heat allows (z >= ``fall_sigma`` at such a point, kept while z >= 0),
+        #: and before the reference or such a point. ``points_told`` counts those points.
         self.last_ratio = 0.0
+        self.points_told = 0
+        self._fall_begun = False
         self._ref_n = 0
         self._ref_w = self._ref_wq = self._ref_wk = self._ref_sk = self._ref_wc = 0.0
         self._emf_reference_sigma = 0.0
@@ -683,14 +686,16 @@ class ResistanceDrift:
             floor_v = c.point_floor_rel * r_h * self.motor.rated_current_a
             wander_v = c.emf_floor_rel * k_ref * w
             u_v = math.sqrt(max(var, 0.0) + wander_v * wander_v + floor_v * floor_v)
-            if u_v <= c.point_sigma_max * r_h * i:
+            if u_v <= c.point_sigma_max * r_h * i and math.isfinite(ratio):
                 # A point that tells how far R fell: as far as it fell where that is beyond
-                # what heat allows (the fall has begun; the hysteresis is the one below), else
-                # not at all (a 25 Hz rover's healthy wheel read 5-9 % below its start at
-                # operating points its reference was not learnt at, and its abrupt Model B
-                # 20 % short was taken for a ramp and named A 0.35).
-                begun = z_ref >= c.fall_sigma or (self._share_lo is not None and z_ref >= 0.0)
+                # what heat allows (the fall has begun, and stays begun while z >= 0, judged
+                # at such points only), else not at all (a 25 Hz rover's healthy wheel read
+                # 5-9 % below its start at operating points its reference was not learnt at,
+                # and its abrupt Model B 20 % short was taken for a ramp and named A 0.35).
+                begun = z_ref >= c.fall_sigma or (self._fall_begun and z_ref >= 0.0)
+                self._fall_begun = begun
                 self.last_ratio = ratio if begun else 0.0
+                self.points_told += 1
             held = self._held
             if z_ref < 0.0 and standing is not None and held is not None \
                     and held.model is standing and held.ratio is not None:

@@ -142,6 +142,9 @@ class FdiConfig:
     #: How far R must have fallen against the wheel's start before the change test fired for
     #: the short to be sized by the re-learnt estimate alone (see :meth:`RoverFdi.on_sample`).
     ramp_fall_ratio: float = 0.05
+    #: That fall counts only as read at a block at most this old (s): the drift judge reads
+    #: it only at operating points with current (``DriftConfig.point_sigma_max``).
+    fall_max_age_s: float = 5.0
     #: An intermittent short stays open this long after its last shorted sample.
     intermittent_hold_s: float = 5.0
     short_lifecycle: LifecycleConfig = field(default_factory=LifecycleConfig)
@@ -348,8 +351,11 @@ class _Wheel:
         #: the latest change came inside a fall under way (a ramp).
         self.fall_fit: tuple[float, float, float] | None = None
         self.in_ramp = False
-        #: (block time, the drift judge's fall in Model A's units) of the latest blocks.
+        #: (block time, the drift judge's fall in Model A's units) of the latest blocks whose
+        #: operating point told it, and when the latest such block was (s).
         self.fall_history: deque[tuple[float, float]] = deque(maxlen=64)
+        self.fall_told_t_s = -math.inf
+        self.points_told = 0
         self.drift_before_change = 0.0
         self.nominal_run = 0
         self.last_nominal: Assessment | None = None
@@ -484,7 +490,9 @@ class RoverFdi:
         if change and not ws.changed:
             # How far R had already fallen against the other wheels: the change test's
             # baseline may have followed that much of a short that grew into it.
-            ws.drift_before_change = max(ws.drift.last_ratio, 0.0)
+            # (Only as read at a recent point that told it: on a long coast it is not known.)
+            fresh = t_s - ws.fall_told_t_s <= self.config.fall_max_age_s
+            ws.drift_before_change = max(ws.drift.last_ratio, 0.0) if fresh else 0.0
             # The fall's fit assumes delta smooth in time: a step it would read as the wrong
             # model (an abrupt Model B 10 % short as A at +4 nats), so it starts again here;
             # but a change inside a fall already under way is a ramp, which it does model
@@ -493,8 +501,11 @@ class RoverFdi:
             # (As of the change point, not now: the test fires a while after an abrupt short
             # began, and the blocks in between have seen that short's own fall.)
             change_t = verdict.change_t_s
-            before = [r for t_b, r in ws.fall_history if change_t is not None and t_b < change_t]
-            ws.in_ramp = bool(before) and before[-1] >= self.config.ramp_fall_ratio
+            before = [(t_b, r) for t_b, r in ws.fall_history
+                      if change_t is not None and t_b < change_t]
+            ws.in_ramp = (bool(before) and before[-1][1] >= self.config.ramp_fall_ratio
+                          and change_t is not None
+                          and change_t - before[-1][0] <= self.config.fall_max_age_s)
             if not ws.in_ramp:
                 ws.fall.reset()
             a = ws.assessment
@@ -758,7 +769,10 @@ class RoverFdi:
                                  ws.estimator.block_current_a, ws.estimator.block_speed_rad_s,
                                  sigma, cfg.detector.max_ratio, cfg.detector.model_margin,
                                  standing, fall)
-        ws.fall_history.append((t_s, ws.drift.last_ratio))
+        if ws.drift.points_told != ws.points_told:
+            ws.points_told = ws.drift.points_told
+            ws.fall_told_t_s = t_s
+            ws.fall_history.append((t_s, ws.drift.last_ratio))
         if drifted is None or ws.drift.emf_risen(est):
             if edge:  # the comparison with the wheel's start is not decided yet: wait for it
                 return without_verdict(verdict)

@@ -307,7 +307,7 @@ def test_a_reference_learnt_on_a_shorted_wheel_sizes_delta_against_the_peers() -
 def test_how_far_r_has_fallen_is_read_only_where_the_current_tells_it() -> None:
     # A healthy wheel learnt at 0.8 A. Its Ke estimate then wanders 0.3 % low (well inside
     # what the estimate does on a healthy drive), and it brakes at 0.03 A: in units of
-    # r_h I that wander is a "fall" of 0.26, and a voltage error that does not scale with
+    # r_h I that wander is a "fall" of 0.09, and a voltage error that does not scale with
     # the current (a brush drop, dead time) would be another. Neither is how far R fell:
     # last_ratio keeps what the last point that tells it said.
     drift = ResistanceDrift()
@@ -325,6 +325,34 @@ def test_how_far_r_has_fallen_is_read_only_where_the_current_tells_it() -> None:
     # Beyond it: read.
     drift.judge(_est(3.4, 0.35), 4.0, 0.01, 0.02, *POINTS[1])
     assert drift.last_ratio == pytest.approx(0.15, abs=1e-9)
+
+
+def test_a_fall_begins_beyond_fall_sigma_and_lasts_while_it_stays_beyond_the_slack() -> None:
+    def learnt() -> ResistanceDrift:
+        drift = ResistanceDrift()
+        _judge_series(drift, [4.0] * 30, points=POINTS[1:])
+        return drift
+
+    def at(drift: ResistanceDrift, r_ohm: float, *point: float) -> float:
+        drift.judge(_est(r_ohm, 0.35), 4.0, 0.01, 0.02, *(point or POINTS[1]))
+        return drift.last_ratio
+
+    # 4 % below its start at 0.8 A is beyond the slack (2 % heat, Ke's wander) but within 2
+    # sigmas of it: no fall yet. 5 % is beyond them: the fall has begun, and 4 % then keeps
+    # it; back within the slack it ends, and 4 % does not begin it again.
+    drift = learnt()
+    assert at(drift, 3.84) == 0.0
+    assert at(drift, 3.8) == pytest.approx(0.05, abs=1e-9)
+    assert at(drift, 3.84) == pytest.approx(0.04, abs=1e-9)
+    assert at(drift, 3.96) == 0.0
+    assert at(drift, 3.84) == 0.0
+    # A point that does not tell the fall (0.03 A: Ke 2 % low reads as a fall far beyond
+    # any sigma there) neither counts nor begins one.
+    drift = learnt()
+    told = drift.points_told
+    drift.judge(_est(4.0, 0.35 * 0.98), 4.0, 0.01, 0.02, 0.03, 12.0)
+    assert drift.points_told == told and drift.last_ratio == 0.0
+    assert at(drift, 3.84) == 0.0 and drift.points_told == told + 1
 
 
 def test_heat_widens_what_the_drift_judge_accepts() -> None:
