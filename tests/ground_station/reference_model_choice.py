@@ -161,6 +161,15 @@ class ChangeFit:
         curv_b = s_pp - 4.0 * d_b * s_pc + 4.0 * d_b * d_b * s_cc
         sigma2 = self.sigma2
         ev_a = -rss_a / (2.0 * sigma2) - 0.5 * math.log(s_aa)
+        # The ramps' priors are as wide in the voltage they explain for either model: Model B's
+        # signature is larger per unit of delta (R I + 2 Ke w against R I), and with priors
+        # uniform in delta its ramp's two parameters cost it log(scale2), 3.5 nats at Table I's
+        # usual operating points, more than the margin: at one operating point (where both fit)
+        # a Model B short ramping over 2 s was named A on the prior alone. The steps keep
+        # theirs (half that, below the margin; with it scaled too, an abrupt Model A 10 % short
+        # waited for the torque balance: median 297 -> 812 ms). A ramp that falls is no short
+        # growing (a contact that comes and goes misfits it): not taken.
+        scale2 = s_pp / s_aa if s_pp > 0.0 else 1.0
         ev_b = -rss_b / (2.0 * sigma2)
         if curv_b > 0.0:
             ev_b -= 0.5 * math.log(curv_b)
@@ -175,12 +184,13 @@ class ChangeFit:
             # Ramp term of the Laplace evidence: the rate's Gaussian width against its prior.
             occam = 0.5 * math.log(2.0 * math.pi * sigma2) - math.log(2.0 * self.max_ratio_rate)
             ramp_a = self._ramp_fit_a(r_b, sigma2, occam)
-            if ramp_a is not None and ramp_a[0] > ev_a:
+            if ramp_a is not None and ramp_a[2] >= 0.0 and ramp_a[0] > ev_a:
                 ev_a = ramp_a[0]
                 ratio_a = self._clamp(ramp_a[1] + ramp_a[2] * tau_now)
             ramp_b = self._ramp_fit_b(r_b, k_b, d_b, sigma2, occam)
-            if ramp_b is not None and ramp_b[0] > ev_b:
-                ev_b = ramp_b[0]
+            if (ramp_b is not None and ramp_b[2] >= 0.0
+                    and ramp_b[0] + math.log(scale2) > ev_b):
+                ev_b = ramp_b[0] + math.log(scale2)
                 ratio_b = self._clamp(ramp_b[1] + ramp_b[2] * tau_now)
         log_odds = ev_a - ev_b
         self.log_odds = log_odds
