@@ -52,7 +52,11 @@ steps in plain Python are the tests' oracle, ``tests/ground_station/reference_de
    point, ``|d1| <= max_ratio_rate``): a constant-delta fit to a ramp leaves a misfit that
    Model A's regressor absorbs best, which called ramped Model B faults A. Each model's
    evidence is the better of its two fits, the ramp fit paying its own Occam cost, and the
-   reported ratio is the winning fit's delta at the newest sample.
+   reported ratio is the winning fit's delta at the newest sample. The ramps' priors are as
+   wide in the voltage they explain for either model (uniform in delta, Model B's two ramp
+   parameters cost it ``ln(sum (R I + 2 Ke w)^2 / sum (R I)^2)``, about 3.5 nats, beyond the
+   margin: B ramps at one operating point were named A on the prior alone), and a ramp fit
+   whose delta falls is not taken (no growing short shrinks; a contact that breaks does).
 
 Deterministic: the output depends only on the samples passed in, in order. Exact duplicate
 frames are ignored, a late (out-of-order) frame is used (the parity is algebraic) but does not
