@@ -49,14 +49,15 @@ steps in plain Python are the tests' oracle, ``tests/ground_station/reference_de
    them, and the Occam term then prefers the model that needs no fine tuning. A shift that would
    need ``delta_A > max_ratio`` is B whatever else (``|shift_A| <= R I``). Each model is also
    fitted with a growing short, ``delta = d0 + d1 tau`` (``tau`` the time since the change
-   point, ``|d1| <= max_ratio_rate``): a constant-delta fit to a ramp leaves a misfit that
+   point, ``0 <= d1 <= max_ratio_rate``): a constant-delta fit to a ramp leaves a misfit that
    Model A's regressor absorbs best, which called ramped Model B faults A. Each model's
    evidence is the better of its two fits, the ramp fit paying its own Occam cost, and the
    reported ratio is the winning fit's delta at the newest sample. The ramps' priors are as
-   wide in the voltage they explain for either model (uniform in delta, Model B's two ramp
-   parameters cost it ``ln(sum (R I + 2 Ke w)^2 / sum (R I)^2)``, about 3.5 nats, beyond the
-   margin: B ramps at one operating point were named A on the prior alone), and a ramp fit
-   whose delta falls is not taken (no growing short shrinks; a contact that breaks does).
+   wide in the voltage they explain for either model (with priors uniform in delta, Model B's
+   two ramp parameters would cost it ``ln(sum (R I + 2 Ke w)^2 / sum (R I)^2)``, about 3.5
+   nats, beyond the margin: B ramps at one operating point were named A on the prior alone);
+   the steps keep the prior uniform in delta. A ramp fit whose delta falls is not taken (no
+   growing short shrinks; a contact that breaks does).
 
 Deterministic: the output depends only on the samples passed in, in order. Exact duplicate
 frames are ignored, a late (out-of-order) frame is used (the parity is algebraic) but does not
@@ -160,7 +161,8 @@ class DetectorConfig:
     max_ratio: float = 0.95
     model_margin: float = 2.0
     #: Prior half-width of a developing short's growth rate (delta per second) for the ramp
-    #: fits of the model choice; 0 fits a constant delta only.
+    #: fits of the model choice (a fitted rate below 0 is not taken); 0 fits a constant
+    #: delta only.
     max_ratio_rate: float = 3.0
     #: Samples kept to place the change point by a GLR scan when a test first rises.
     history_samples: int = 64

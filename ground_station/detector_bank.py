@@ -672,7 +672,7 @@ def _fit_classify(p: FloatArray, s: FloatArray, r_b: float, k_b: float,
         return OUTCOME_ZERO_DIVISION
     ev_a = -rss_a / (2.0 * sigma2) - 0.5 * math.log(s_aa)
     # (ChangeFit.classify: the ramps' priors equally wide in voltage; no falling ramp.)
-    scale2 = s_pp / s_aa if s_pp > 0.0 else 1.0
+    log_scale2 = math.log(s_pp) - math.log(s_aa) if s_pp > 0.0 else 0.0
     ev_b = -rss_b / (2.0 * sigma2)
     if curv_b > 0.0:
         ev_b -= 0.5 * math.log(curv_b)
@@ -694,7 +694,7 @@ def _fit_classify(p: FloatArray, s: FloatArray, r_b: float, k_b: float,
         code_b, ev_rb, d0_b, d1_b = _ramp_fit_b(m, r_b, k_b, d_b, sigma2, occam)
         if code_b > 1:
             return code_b
-        ev_rb += math.log(scale2)
+        ev_rb += log_scale2
         if code_b == 0 and d1_b >= 0.0 and ev_rb > ev_b:
             ev_b = ev_rb
             ratio_b = _clamp(d0_b + d1_b * tau_now, d_max)

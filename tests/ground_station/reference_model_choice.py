@@ -5,7 +5,8 @@ The pure-Python step 5 of the detector, the test oracle of its compiled port in
 :meth:`ChangeFit.place` puts the change point in the recent history by a GLR scan,
 :meth:`ChangeFit.accumulate` keeps the moment sums of ``(e, I, w)`` from there on, and
 :meth:`ChangeFit.classify` fits delta under each model (constant and growing) and weighs them
-(a Laplace approximation with flat priors). The equations are in the detector's module
+(a Laplace approximation with flat priors; the ramps' as wide in volts for either model).
+The equations are in the detector's module
 docstring. Pure: no I/O.
 """
 
@@ -115,8 +116,9 @@ class ChangeFit:
         leaves a residual that Model A's regressor ``R I`` absorbs better than Model B's (under
         Model B the current itself grows with delta), so without the ramp fit a developing
         Model B short reads as Model A. Each model's evidence is the better of its two fits
-        (Laplace, flat priors: delta on [0, max_ratio], its rate on +-``max_ratio_rate``); the
-        ratio is the chosen fit's delta at the newest sample.
+        (Laplace, flat priors: delta on [0, max_ratio], its rate on +-``max_ratio_rate``, the
+        ramps' scaled to be as wide in volts for either model; a ramp whose rate comes out
+        negative is not taken); the ratio is the chosen fit's delta at the newest sample.
         """
         if self.n < 2:
             return
@@ -163,13 +165,13 @@ class ChangeFit:
         ev_a = -rss_a / (2.0 * sigma2) - 0.5 * math.log(s_aa)
         # The ramps' priors are as wide in the voltage they explain for either model: Model B's
         # signature is larger per unit of delta (R I + 2 Ke w against R I), and with priors
-        # uniform in delta its ramp's two parameters cost it log(scale2), 3.5 nats at Table I's
+        # uniform in delta its ramp's two parameters cost it ln(s_pp / s_aa), 3.5 nats at Table I's
         # usual operating points, more than the margin: at one operating point (where both fit)
         # a Model B short ramping over 2 s was named A on the prior alone. The steps keep
         # theirs (half that, below the margin; with it scaled too, an abrupt Model A 10 % short
         # waited for the torque balance: median 297 -> 812 ms). A ramp that falls is no short
         # growing (a contact that comes and goes misfits it): not taken.
-        scale2 = s_pp / s_aa if s_pp > 0.0 else 1.0
+        log_scale2 = math.log(s_pp) - math.log(s_aa) if s_pp > 0.0 else 0.0
         ev_b = -rss_b / (2.0 * sigma2)
         if curv_b > 0.0:
             ev_b -= 0.5 * math.log(curv_b)
@@ -189,8 +191,8 @@ class ChangeFit:
                 ratio_a = self._clamp(ramp_a[1] + ramp_a[2] * tau_now)
             ramp_b = self._ramp_fit_b(r_b, k_b, d_b, sigma2, occam)
             if (ramp_b is not None and ramp_b[2] >= 0.0
-                    and ramp_b[0] + math.log(scale2) > ev_b):
-                ev_b = ramp_b[0] + math.log(scale2)
+                    and ramp_b[0] + log_scale2 > ev_b):
+                ev_b = ramp_b[0] + log_scale2
                 ratio_b = self._clamp(ramp_b[1] + ramp_b[2] * tau_now)
         log_odds = ev_a - ev_b
         self.log_odds = log_odds

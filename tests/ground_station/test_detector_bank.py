@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from reference_detector import ReferenceDetector
 from reference_model_choice import ChangeFit
@@ -535,6 +535,10 @@ _moment = st.one_of(st.floats(-50.0, 50.0), st.floats(0.0, 1e4), st.sampled_from
 
 
 @settings(max_examples=200)
+# Model B's signature norm over Model A's underflowing to zero (the ramps' prior scale):
+@example(mom=[0.3, -1.0, 0.5, 2.0, -0.7, 1.0, 1e3, 4.0, 9.0, -1e3, 1.0, 2.0, 3.0, 4e-323, 1.0,
+              2.0, 3.0, 4.0], n=10, r_b=2.0, k_b=0.5, sigma2=2.5e-3, max_ratio=0.95,
+         rate=3.0, t0=0.0, signal=0.2)
 @given(mom=st.lists(_moment, min_size=18, max_size=18), n=st.sampled_from([1, 2, 3, 4, 10]),
        r_b=st.sampled_from([4.0, 0.5]), k_b=st.sampled_from([0.35, -0.2]),
        sigma2=st.sampled_from([2.5e-3, 1e-6, 0.0, 1e-310]),

@@ -52,8 +52,13 @@ def test_a_model_b_ramp_at_one_operating_point_is_not_named_a_on_the_prior() -> 
 
 def test_a_falling_ramp_is_no_growing_short() -> None:
     # A contact breaking (delta falling through the window): the ramp fits would name a
-    # shrinking short; the steps' delta stands instead (the mean over the window).
+    # shrinking short, at its end 0 (a short "confirmed at 0.0"); each model's step stands
+    # instead, its delta the window's mean shift. (Which model, at one operating point, rests
+    # on the steps' own priors: A here, the known limit of the steps.)
     s = _fit(lambda tau: max(0.2 - 0.6 * tau, 0.0))
     assert 0.0 < s[db.S_FIT_RATIO_B] < 0.2
     ramp_end = max(0.2 - 0.6 * 0.49, 0.0)
     assert s[db.S_FIT_RATIO_B] > ramp_end + 0.02
+    m = s[db.S_MOM:db.S_MOM + db.N_MOM]
+    step_a = -(R_OHM * m[1]) / (R_OHM * R_OHM * m[6])
+    assert s[db.S_FIT_RATIO_A] == step_a
