@@ -352,10 +352,8 @@ class _Wheel:
         self.fall_fit: tuple[float, float, float] | None = None
         self.in_ramp = False
         #: (block time, the drift judge's fall in Model A's units) of the latest blocks whose
-        #: operating point told it, and when the latest such block was (s).
+        #: operating point told it.
         self.fall_history: deque[tuple[float, float]] = deque(maxlen=64)
-        self.fall_told_t_s = -math.inf
-        self.points_told = 0
         self.drift_before_change = 0.0
         self.nominal_run = 0
         self.last_nominal: Assessment | None = None
@@ -491,7 +489,8 @@ class RoverFdi:
             # How far R had already fallen against the other wheels: the change test's
             # baseline may have followed that much of a short that grew into it.
             # (Only as read at a recent point that told it: on a long coast it is not known.)
-            fresh = t_s - ws.fall_told_t_s <= self.config.fall_max_age_s
+            history = ws.fall_history
+            fresh = bool(history) and t_s - history[-1][0] <= self.config.fall_max_age_s
             ws.drift_before_change = max(ws.drift.last_ratio, 0.0) if fresh else 0.0
             # The fall's fit assumes delta smooth in time: a step it would read as the wrong
             # model (an abrupt Model B 10 % short as A at +4 nats), so it starts again here;
@@ -501,10 +500,9 @@ class RoverFdi:
             # (As of the change point, not now: the test fires a while after an abrupt short
             # began, and the blocks in between have seen that short's own fall.)
             change_t = verdict.change_t_s
-            before = [(t_b, r) for t_b, r in ws.fall_history
-                      if change_t is not None and t_b < change_t]
-            ws.in_ramp = (bool(before) and before[-1][1] >= self.config.ramp_fall_ratio
-                          and change_t is not None
+            before = [b for b in history if change_t is not None and b[0] < change_t]
+            ws.in_ramp = (change_t is not None and bool(before)
+                          and before[-1][1] >= self.config.ramp_fall_ratio
                           and change_t - before[-1][0] <= self.config.fall_max_age_s)
             if not ws.in_ramp:
                 ws.fall.reset()
@@ -765,13 +763,12 @@ class RoverFdi:
         prior = ws.assessment
         standing = (prior.model if prior is not None and prior.relative and prior.decided
                     and ws.nominal_run >= cfg.nominal_hold_blocks else None)
+        told = ws.drift.points_told
         drifted = ws.drift.judge(est, peer, peer_sigma, allowance,
                                  ws.estimator.block_current_a, ws.estimator.block_speed_rad_s,
                                  sigma, cfg.detector.max_ratio, cfg.detector.model_margin,
                                  standing, fall)
-        if ws.drift.points_told != ws.points_told:
-            ws.points_told = ws.drift.points_told
-            ws.fall_told_t_s = t_s
+        if ws.drift.points_told != told:
             ws.fall_history.append((t_s, ws.drift.last_ratio))
         if drifted is None or ws.drift.emf_risen(est):
             if edge:  # the comparison with the wheel's start is not decided yet: wait for it
