@@ -112,14 +112,22 @@ def replay(path: Path, rover_id: str = DEFAULT_ROVER_ID, progress: bool = False,
     alerts: list[AlertRecord] = []
     started = time.perf_counter()
     bar = _Progress(path) if progress else None
-    frames = iter(log)
+    frames: Any = None
     try:
-        for msg in frames:
-            alerts += pipeline.on_message(msg)
-            if on_frame is not None:
+        if on_frame is None:
+            # Frames as arrays, a chunk at a time (a clean .log is read by array code).
+            frames = log.batches()
+            for batch in frames:
+                alerts += pipeline.on_batch(batch)
+                if bar is not None:
+                    bar.advance(pipeline.counts.frames)
+        else:
+            frames = iter(log)
+            for msg in frames:
+                alerts += pipeline.on_message(msg)
                 on_frame(msg)
-            if bar is not None and pipeline.counts.frames % 5000 == 0:
-                bar.advance(pipeline.counts.frames)
+                if bar is not None and pipeline.counts.frames % 5000 == 0:
+                    bar.advance(pipeline.counts.frames)
     finally:
         close = getattr(frames, "close", None)
         if close is not None:

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import gc
 import gzip
+import io
 import locale
 import logging
 import os
@@ -55,6 +56,7 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any, BinaryIO, Generic, TypeVar, cast
 
 from ground_station.errors import GroundStationError
+from ground_station.fastlog import FrameBatch, parse_canutils
 
 if TYPE_CHECKING:
     import can
@@ -64,6 +66,8 @@ READ_SUFFIXES: tuple[str, ...] = (".asc", ".blf", ".csv", ".db", ".log", ".mf4",
 #: the same, gzip-compressed; python-can cannot read a ``.db`` through gzip
 GZIP_SUFFIXES: tuple[str, ...] = tuple(f"{s}.gz" for s in READ_SUFFIXES if s != ".db")
 TEXT_SUFFIXES: tuple[str, ...] = (".asc", ".csv", ".log", ".trc")
+#: frames per batch of :meth:`RecordedLog.batches`
+BATCH_ROWS = 8192
 #: damaged places and warnings kept in full; past this only their number is kept
 MAX_KEPT = 100
 #: distinct reasons for skipped lines kept; the rest are counted under "other"
@@ -230,12 +234,17 @@ class RecordedLog:
         self._skipped_line = -1
 
     def __iter__(self) -> Iterator[can.Message]:
+        return self._messages()
+
+    def _messages(self, text_from: tuple[int, int] = (0, 0)) -> Iterator[can.Message]:
+        """The frames as python-can's readers give them; a text log from byte and line
+        ``text_from`` on (the lines before were read already)."""
         if self.path.stat().st_size == 0:
             self.report.empty_file = True
             return
         source: Generator[can.Message, None, None]
         if self.suffix in TEXT_SUFFIXES:
-            source = self._text()
+            source = self._text(*text_from)
         elif self.suffix == ".blf":
             source = self._blf()
         elif self.suffix == ".mf4":
@@ -302,13 +311,83 @@ class RecordedLog:
 
     # -- text formats ----------------------------------------------------------------------
 
-    def _open_text(self) -> IO[str]:
+    def batches(self, rows: int = BATCH_ROWS) -> Iterator[FrameBatch]:
+        """The same frames as iterating, in :class:`~ground_station.fastlog.FrameBatch` es of
+        up to about ``rows`` frames (a ``.log`` chunk read by array code may hold more).
+
+        A ``.log`` (plain or gzip) is read in chunks of whole lines by
+        :func:`~ground_station.fastlog.parse_canutils`; from the first chunk it does not take
+        on, the rest is read by python-can exactly as :meth:`__iter__` reads it, with the
+        same damage report. Every other format is python-can's frames, batched.
+        """
+        start = (0, 0)
+        if self.suffix == ".log" and self.path.stat().st_size > 0:
+            fast = self._fast_log(rows)
+            try:
+                for item in fast:
+                    if isinstance(item, tuple):
+                        start = item
+                        break
+                    yield item
+                else:
+                    return
+            finally:
+                fast.close()
+        pending: list[can.Message] = []
+        for msg in self._messages(start):
+            pending.append(msg)
+            if len(pending) >= rows:
+                yield FrameBatch.from_messages(pending)
+                pending = []
+        if pending:
+            yield FrameBatch.from_messages(pending)
+
+    def _fast_log(self, rows: int) -> Generator[FrameBatch | tuple[int, int], None, None]:
+        """``.log`` chunks parsed by array code; ends with ``(byte, line)`` where the rest must
+        be read by python-can (nothing when the whole file was read)."""
+        chunk_bytes = max(4096, rows * 64)
+        offset = line = 0
+        carry = b""
+        report = self.report
+        try:
+            with self._open_binary() as fh:
+                while True:
+                    raw = fh.read(chunk_bytes)
+                    buf = carry + raw
+                    cut = buf.rfind(b"\n") + 1 if raw else len(buf)
+                    if not buf:
+                        return
+                    head, carry = buf[:cut], buf[cut:]
+                    batch = parse_canutils(head) if head else None
+                    if batch is None:
+                        yield (offset, line)
+                        return
+                    report.frames += len(batch)
+                    errors = batch.is_error_frame
+                    report.error_frames += int(errors.sum())
+                    report.remote_frames += int((batch.is_remote_frame & ~errors).sum())
+                    report.fd_frames += int(
+                        (batch.is_fd & ~batch.is_remote_frame & ~errors).sum())
+                    offset += len(head)
+                    line += head.count(b"\n")
+                    if len(batch):
+                        yield batch
+                    if not raw and not carry:
+                        return
+        except (OSError, EOFError, zlib.error):
+            yield (offset, line)  # python-can's reading reports it where it is
+
+    def _open_text(self, offset: int = 0) -> IO[str]:
         encoding = locale.getpreferredencoding(False)  # as python-can opens text logs
+        if offset:
+            binary = self._open_binary()
+            binary.seek(offset)
+            return io.TextIOWrapper(binary, encoding=encoding, errors="surrogateescape")
         if self.compressed:
             return gzip.open(self.path, "rt", encoding=encoding, errors="surrogateescape")
         return self.path.open("r", encoding=encoding, errors="surrogateescape")
 
-    def _text(self) -> Generator[can.Message, None, None]:
+    def _text(self, offset: int = 0, first_line: int = 0) -> Generator[can.Message, None, None]:
         from can.io.asc import ASCReader
         from can.io.canutils import CanutilsLogReader
         from can.io.csv import CSVReader
@@ -316,8 +395,8 @@ class RecordedLog:
 
         readers: dict[str, type[Any]] = {
             ".asc": ASCReader, ".csv": CSVReader, ".log": CanutilsLogReader, ".trc": TRCReader}
-        with self._open_text() as fh:
-            lines = _Lines(fh, self)
+        with self._open_text(offset) as fh:
+            lines = _Lines(fh, self, first_line)
             self._position = lambda: f"line {lines.number}"
             self._line_number = lambda: lines.number
             self._line_text = lambda: lines.current
@@ -503,9 +582,10 @@ class _Lines:
     :attr:`number` and :attr:`current` read them only when a damaged place needs them.
     """
 
-    def __init__(self, fh: IO[str], log: RecordedLog) -> None:
+    def __init__(self, fh: IO[str], log: RecordedLog, first_line: int = 0) -> None:
         self.fh = fh
         self.log = log
+        self.first_line = first_line
         self.tail = ""
         self.last_content = ""
         self.frames_before_tail = 0
@@ -535,7 +615,7 @@ class _Lines:
     def _iterate(self) -> Generator[str, None, None]:
         report = self.log.report
         track = self.log.suffix == ".asc"  # for its trailer
-        number, line, given, content = 0, "", 0, ""
+        number, line, given, content = self.first_line, "", 0, ""
         try:
             for line in self.fh:
                 number += 1

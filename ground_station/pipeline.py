@@ -29,6 +29,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from ground_station.fastlog import FrameBatch
 from ground_station.fdi import FdiConfig, RoverFdi, WheelDiagnosis
 from protocols.alerts import AlertRecord
 from protocols.checker import FrameChecker, Verdict
@@ -217,6 +218,29 @@ class MonitorPipeline:
                              is_extended_id=msg.is_extended_id,
                              is_remote_frame=msg.is_remote_frame,
                              is_error_frame=msg.is_error_frame, is_fd=msg.is_fd)
+
+    def on_batch(self, batch: FrameBatch) -> list[AlertRecord]:
+        """Every frame of ``batch`` in order, as :meth:`on_frame` takes them one by one."""
+        out: list[AlertRecord] = []
+        on_frame = self.on_frame
+        flags = batch.is_extended_id | batch.is_remote_frame | batch.is_error_frame | batch.is_fd
+        payloads = batch.payloads()
+        if not flags.any():
+            for t_s, ident, data in zip(batch.t_s.tolist(), batch.arbitration_id.tolist(),
+                                        payloads, strict=True):
+                alerts = on_frame(t_s, ident, data)
+                if alerts:
+                    out += alerts
+            return out
+        for t_s, ident, data, ext, remote, error, fd in zip(
+                batch.t_s.tolist(), batch.arbitration_id.tolist(), payloads,
+                batch.is_extended_id.tolist(), batch.is_remote_frame.tolist(),
+                batch.is_error_frame.tolist(), batch.is_fd.tolist(), strict=True):
+            alerts = on_frame(t_s, ident, data, is_extended_id=ext, is_remote_frame=remote,
+                              is_error_frame=error, is_fd=fd)
+            if alerts:
+                out += alerts
+        return out
 
     def tick(self, t_s: float) -> list[AlertRecord]:
         """Advance the loss watch to ``t_s`` without a frame (live silence only)."""

@@ -1,0 +1,269 @@
+"""Frames as arrays, and candump ``.log`` text parsed into them by array code (pure, no I/O).
+
+:class:`FrameBatch` holds consecutive CAN frames column by column: what replay hands the
+monitor pipeline in time chunks instead of one ``can.Message`` object per frame.
+
+:func:`parse_canutils` reads a run of complete ``.log`` lines (``candump -L``, python-can's
+``CanutilsLogReader``) into one batch, with numpy over the bytes instead of Python per line,
+and gives exactly the frames python-can gives for those lines (timestamp, identifier, flags,
+DLC, data, channel, direction; ``tests/ground_station/test_fastlog.py`` compares the two on
+generated and recorded logs). It reads only lines whose shape it has checked column by column
+against a template: ``(SECONDS[.FRACTION]) CHANNEL ID#HEXDATA`` with an optional `` R``/`` T``
+direction, the identifier 1-8 hex digits, the data whole bytes. Where any line of the run is
+not of such a shape (a remote or CAN FD frame, odd spacing, a tab, a non-ASCII byte, a line
+cut short) it returns ``None`` and the caller reads that run with python-can itself, line by
+line, with every damaged place reported. So a clean log is read at array speed and anything
+else exactly as before.
+
+Why our own reader: python-can builds a ``Message`` per line in Python (about 7 us here), which
+is more than replay's whole budget per frame; numpy parses the same lines in well under 1 us.
+
+The timestamp: for a decimal ``N / 10**k`` with ``N < 2**53`` the quotient of the two exact
+doubles is correctly rounded, so it is the double ``float()`` gives; a longer decimal is given
+to ``float()`` itself.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+# python-can's canutils constants (can/io/canutils.py)
+CAN_ERR_FLAG = 0x20000000
+CAN_ERR_BUSERROR = 0x00000080
+#: a template is looked for this many times per line length before the run is given up
+MAX_TEMPLATES = 8
+
+_NL, _CR = 10, 13
+#: hex digit value per byte, 255 for anything else
+_HEX = np.full(256, 255, dtype=np.uint8)
+for _i, _c in enumerate(b"0123456789"):
+    _HEX[_c] = _i
+for _i, _c in enumerate(b"abcdef"):
+    _HEX[_c] = 10 + _i
+    _HEX[_c - 32] = 10 + _i
+_DIGIT = np.full(256, 255, dtype=np.uint8)
+_DIGIT[48:58] = np.arange(10, dtype=np.uint8)
+_TEMPLATE = re.compile(
+    rb"\((\d+)(?:(\.)(\d+))?\) ([^\s#]+) ([0-9A-Fa-f]{1,8})#((?:[0-9A-Fa-f]{2})*)( [RrTt])?")
+_EXACT_MAX = 2 ** 53
+
+
+@dataclass
+class FrameBatch:
+    """Consecutive frames, one array element per frame (python-can's ``Message`` fields).
+
+    ``data`` is ``(n, width)`` bytes, the frame's own ``length`` of them valid and the rest 0;
+    ``channel`` an object array (python-can gives an int for a numeric channel, else the
+    string, ``None`` for an error frame).
+    """
+
+    t_s: npt.NDArray[np.float64]
+    arbitration_id: npt.NDArray[np.int64]
+    is_extended_id: npt.NDArray[np.bool_]
+    is_remote_frame: npt.NDArray[np.bool_]
+    is_error_frame: npt.NDArray[np.bool_]
+    is_fd: npt.NDArray[np.bool_]
+    is_rx: npt.NDArray[np.bool_]
+    bitrate_switch: npt.NDArray[np.bool_]
+    error_state_indicator: npt.NDArray[np.bool_]
+    dlc: npt.NDArray[np.int64]
+    length: npt.NDArray[np.int64]
+    data: npt.NDArray[np.uint8]
+    channel: npt.NDArray[np.object_]
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+    def payloads(self) -> list[bytes]:
+        """Each frame's data as ``bytes``, in order."""
+        n, width = self.data.shape
+        raw = self.data.tobytes()
+        if n and bool((self.length == width).all()):
+            return [raw[i:i + width] for i in range(0, n * width, width)]
+        return [raw[i * width:i * width + int(k)] for i, k in enumerate(self.length.tolist())]
+
+    @classmethod
+    def from_messages(cls, messages: list[Any]) -> FrameBatch:
+        """A batch of python-can ``Message`` objects (or anything with their attributes)."""
+        n = len(messages)
+        width = max([len(m.data) for m in messages], default=0)
+        data = np.zeros((n, width), dtype=np.uint8)
+        for i, m in enumerate(messages):
+            if len(m.data):
+                data[i, :len(m.data)] = np.frombuffer(bytes(m.data), dtype=np.uint8)
+        channel = np.empty(n, dtype=object)
+        channel[:] = [m.channel for m in messages]
+
+        def flags(name: str) -> npt.NDArray[np.bool_]:
+            return np.array([bool(getattr(m, name)) for m in messages], dtype=bool)
+
+        return cls(
+            t_s=np.array([m.timestamp for m in messages], dtype=np.float64),
+            arbitration_id=np.array([m.arbitration_id for m in messages], dtype=np.int64),
+            is_extended_id=flags("is_extended_id"), is_remote_frame=flags("is_remote_frame"),
+            is_error_frame=flags("is_error_frame"), is_fd=flags("is_fd"),
+            is_rx=flags("is_rx"), bitrate_switch=flags("bitrate_switch"),
+            error_state_indicator=flags("error_state_indicator"),
+            dlc=np.array([m.dlc for m in messages], dtype=np.int64),
+            length=np.array([len(m.data) for m in messages], dtype=np.int64),
+            data=data, channel=channel)
+
+
+def parse_canutils(buf: bytes) -> FrameBatch | None:
+    """The frames of ``buf`` (whole ``.log`` lines, each ending in ``\\n``), as python-can reads
+    them; ``None`` where any line is not of a shape checked here (see the module docstring)."""
+    a = np.frombuffer(buf, dtype=np.uint8)
+    if not a.size:
+        return _empty()
+    if a[-1] != _NL or bool((a >= 128).any()) or bool((a == _CR).any()):
+        return None
+    ends = np.flatnonzero(a == _NL)
+    starts = np.empty_like(ends)
+    starts[0] = 0
+    starts[1:] = ends[:-1] + 1
+    lengths = ends - starts
+    # python-can skips lines that are empty once stripped; only truly empty ones are taken here
+    keep = lengths > 0
+    starts, lengths = starts[keep], lengths[keep]
+    n = int(starts.shape[0])
+    if not n:
+        return _empty()
+    t_s = np.empty(n, dtype=np.float64)
+    ident = np.empty(n, dtype=np.int64)
+    width_id = np.empty(n, dtype=np.int64)
+    is_rx = np.empty(n, dtype=bool)
+    length = np.empty(n, dtype=np.int64)
+    channel = np.empty(n, dtype=object)
+    rows_data: list[tuple[npt.NDArray[np.intp], npt.NDArray[np.uint8]]] = []
+    for size in np.unique(lengths).tolist():
+        rows_all = np.flatnonzero(lengths == size)
+        block_all = a[starts[rows_all][:, None] + np.arange(size)]
+        # Lines of one length group further by where their delimiters are; each such group is
+        # checked against the template of its first line (a few, where channels differ).
+        keys = (np.argmax(block_all == ord(")"), axis=1).astype(np.int64)
+                + (np.argmax(block_all == ord("#"), axis=1).astype(np.int64) << 16)
+                + (np.argmax(block_all == ord("."), axis=1).astype(np.int64) << 32))
+        if bool((keys == keys[0]).all()):
+            shapes, which = keys[:1], np.zeros(keys.shape[0], dtype=np.intp)
+        else:
+            shapes, which = np.unique(keys, return_inverse=True)
+        for shape in range(shapes.shape[0]):
+            if shapes.shape[0] == 1:
+                rows, block = rows_all, block_all
+            else:
+                chosen = which == shape
+                rows, block = rows_all[chosen], block_all[chosen]
+            for _ in range(MAX_TEMPLATES):
+                done = _parse_template(block, rows, t_s, ident, width_id, is_rx, length,
+                                       channel, rows_data)
+                if done is None:
+                    return None
+                if done.all():
+                    break
+                rows, block = rows[~done], block[~done]
+            else:
+                return None
+    width = max((d.shape[1] for _, d in rows_data), default=0)
+    data = np.zeros((n, width), dtype=np.uint8)
+    for rows, d in rows_data:
+        data[rows, :d.shape[1]] = d
+    error = ((ident & CAN_ERR_FLAG) != 0) & ((ident & CAN_ERR_BUSERROR) != 0)
+    false = np.zeros(n, dtype=bool)
+    batch = FrameBatch(
+        t_s=t_s, arbitration_id=ident & 0x1FFFFFFF, is_extended_id=width_id > 3,
+        is_remote_frame=false, is_error_frame=error, is_fd=false.copy(), is_rx=is_rx,
+        bitrate_switch=false.copy(), error_state_indicator=false.copy(), dlc=length.copy(),
+        length=length, data=data, channel=channel)
+    if error.any():
+        # python-can's Message(timestamp=..., is_error_frame=True): every other field default
+        batch.arbitration_id[error] = 0
+        batch.is_extended_id[error] = True
+        batch.is_rx[error] = True
+        batch.dlc[error] = 0
+        batch.length[error] = 0
+        batch.data[error] = 0
+        batch.channel[error] = None
+    return batch
+
+
+def _parse_template(
+    block: npt.NDArray[np.uint8], rows: npt.NDArray[np.intp], t_s: npt.NDArray[np.float64],
+    ident: npt.NDArray[np.int64], width_id: npt.NDArray[np.int64],
+    is_rx: npt.NDArray[np.bool_], length: npt.NDArray[np.int64],
+    channel: npt.NDArray[np.object_],
+    rows_data: list[tuple[npt.NDArray[np.intp], npt.NDArray[np.uint8]]],
+) -> npt.NDArray[np.bool_] | None:
+    """Parse the lines of ``block`` (equal length) that share the first line's shape; return
+    which did (``None``: the first line is of no shape read here)."""
+    m = _TEMPLATE.fullmatch(block[0].tobytes())
+    if m is None:
+        return None
+    p_int0, p_int1 = m.span(1)
+    p_dot = m.start(2) if m.group(2) is not None else -1
+    p_frac0, p_frac1 = m.span(3) if m.group(3) is not None else (p_int1, p_int1)
+    p_ch0, p_ch1 = m.span(4)
+    p_id0, p_id1 = m.span(5)
+    p_d0, p_d1 = m.span(6)
+    p_flag = m.start(7) + 1 if m.group(7) is not None else -1
+    size = block.shape[1]
+    ok = (block[:, 0] == ord("(")) & (block[:, p_frac1] == ord(")"))
+    ok &= block[:, p_frac1 + 1] == ord(" ")
+    ok &= (block[:, p_ch0:p_ch1] == block[0, p_ch0:p_ch1]).all(axis=1)
+    ok &= (block[:, p_ch1] == ord(" ")) & (block[:, p_id1] == ord("#"))
+    if p_dot >= 0:
+        ok &= block[:, p_dot] == ord(".")
+    digits_int = _DIGIT[block[:, p_int0:p_int1]]
+    digits_frac = _DIGIT[block[:, p_frac0:p_frac1]]
+    ok &= (digits_int != 255).all(axis=1) & (digits_frac != 255).all(axis=1)
+    nib_id = _HEX[block[:, p_id0:p_id1]]
+    nib_data = _HEX[block[:, p_d0:p_d1]]
+    ok &= (nib_id != 255).all(axis=1) & (nib_data != 255).all(axis=1)
+    if p_flag >= 0:
+        flag = block[:, p_flag]
+        ok &= block[:, p_flag - 1] == ord(" ")
+        ok &= (flag == ord("R")) | (flag == ord("r")) | (flag == ord("T")) | (flag == ord("t"))
+        rx = (flag == ord("R")) | (flag == ord("r"))
+        assert p_flag == size - 1
+    else:
+        rx = np.ones(block.shape[0], dtype=bool)
+        assert p_d1 == size
+    if not ok[0]:  # pragma: no cover - the template's own line fits it by construction
+        return None
+    sel = np.flatnonzero(ok)
+    out_rows = rows[sel]
+    # timestamp: all its digits as one integer over a power of ten
+    digits = np.concatenate([digits_int[sel], digits_frac[sel]], axis=1).astype(np.int64)
+    n_digits = digits.shape[1]
+    if n_digits <= 18:
+        powers = 10 ** np.arange(n_digits - 1, -1, -1, dtype=np.int64)
+        whole = digits @ powers
+        stamps = whole.astype(np.float64) / (10.0 ** (p_frac1 - p_frac0))
+        inexact = np.flatnonzero(whole >= _EXACT_MAX)
+    else:
+        stamps = np.empty(sel.shape[0], dtype=np.float64)
+        inexact = np.arange(sel.shape[0])
+    for j in inexact.tolist():
+        stamps[j] = float(block[sel[j], 1:p_frac1].tobytes())
+    t_s[out_rows] = stamps
+    shifts = 4 * np.arange(p_id1 - p_id0 - 1, -1, -1, dtype=np.int64)
+    ident[out_rows] = (nib_id[sel].astype(np.int64) << shifts).sum(axis=1)
+    width_id[out_rows] = p_id1 - p_id0
+    is_rx[out_rows] = rx[sel]
+    nd = nib_data[sel]
+    length[out_rows] = nd.shape[1] // 2
+    rows_data.append((out_rows, ((nd[:, 0::2] << 4) | nd[:, 1::2]).astype(np.uint8)))
+    name = block[0, p_ch0:p_ch1].tobytes().decode("ascii")
+    channel[out_rows] = int(name) if name.isdigit() else name
+    return ok
+
+
+def _empty() -> FrameBatch:
+    b = np.zeros(0, dtype=bool)
+    i = np.zeros(0, dtype=np.int64)
+    return FrameBatch(np.zeros(0), i, b, b, b, b, b, b, b, i, i,
+                      np.zeros((0, 0), dtype=np.uint8), np.empty(0, dtype=object))
