@@ -29,12 +29,23 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+import numpy.typing as npt
+
 from ground_station.fastlog import FrameBatch
 from ground_station.fdi import FdiConfig, RoverFdi, WheelDiagnosis
 from protocols.alerts import AlertRecord
 from protocols.checker import FrameChecker, Verdict
 from protocols.stream import Plausibility, StreamConfig, StreamMonitor, StreamVerdict
-from protocols.telemetry import EmulatorStatus, MotorSample, RoverPose, Sample, ThermalSample
+from protocols.telemetry import (
+    MOTOR_TELEMETRY_IDS,
+    MOTOR_THERMAL_IDS,
+    EmulatorStatus,
+    MotorSample,
+    RoverPose,
+    Sample,
+    ThermalSample,
+)
 
 #: ticks of the loss watch are only needed this often (telemetry seconds)
 TICK_PERIOD_S = 0.01
@@ -42,6 +53,18 @@ TICK_PERIOD_S = 0.01
 _BAD_CRC = Verdict.BAD_CRC
 _WRONG_LENGTH = Verdict.WRONG_LENGTH
 _BAD_FORMAT = Verdict.BAD_FORMAT
+#: where the checker counts its OK verdicts (the batch front end adds its own to them)
+_OK_POSITION = list(Verdict).index(Verdict.OK)
+_EV_MOTOR, _EV_THERMAL, _EV_TICK = 1, 2, 3
+#: the identifiers the batch front end judges (the wheels' MotorTelemetry and MotorThermal)
+_SLOT_IDS = frozenset(MOTOR_TELEMETRY_IDS) | frozenset(MOTOR_THERMAL_IDS)
+
+
+def canonical_times(t_s: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """:func:`canonical_time_s` of every element (the distinct values formatted once)."""
+    values, where = np.unique(t_s, return_inverse=True)
+    canonical = np.array([float(f"{v:f}") for v in values.tolist()], dtype=np.float64)
+    return canonical[where.reshape(-1)]
 
 
 def canonical_time_s(t_s: float) -> float:
@@ -104,6 +127,7 @@ class MonitorPipeline:
         # on_frame's last float timestamp as received, and canonical_time_s of it
         self._memo_raw_t_s = math.nan
         self._memo_t_s = math.nan
+        self._front: Any = None  # the batch front end, made at the first batch
 
     def on_frame(self, t_s: float, arbitration_id: int, data: bytes | bytearray | memoryview,
                  *, is_extended_id: bool = False, is_remote_frame: bool = False,
@@ -220,20 +244,86 @@ class MonitorPipeline:
                              is_error_frame=msg.is_error_frame, is_fd=msg.is_fd)
 
     def on_batch(self, batch: FrameBatch) -> list[AlertRecord]:
-        """Every frame of ``batch`` in order, as :meth:`on_frame` takes them one by one."""
+        """Every frame of ``batch`` in order: the same alerts, counts and state as
+        :meth:`on_frame` one frame at a time. The wheels' steady frames are judged by the
+        compiled front end (:mod:`ground_station.frontend`), the rest by :meth:`on_frame`."""
+        n = len(batch)
+        if not n:
+            return []
+        if self.observers:
+            return self._each_frame(batch)  # observers see every frame as it is used
+        front = self._front
+        if front is None:
+            from ground_station.frontend import BatchFrontEnd
+
+            front = self._front = BatchFrontEnd(self, TICK_PERIOD_S)
+        raw_t = batch.t_s
+        t = canonical_times(raw_t)
+        ident = batch.arbitration_id
+        flags = batch.is_extended_id | batch.is_remote_frame | batch.is_error_frame | batch.is_fd
+        simple = ~flags & (batch.length == 8)
+        data = batch.data
+        if data.shape[1] < 8:
+            data = np.zeros((n, 8), dtype=np.uint8)
+        events = front.events(n)
+        ev_kind, ev_row, ev_slot, ev_t, ev_v = events
+        fdi = self.fdi
+        out: list[AlertRecord] = []
+        counts = self.counts
+        row = 0
+        front.load()
+        while row < n:
+            stop, n_ev = front.run(row, t, ident, simple, data, events)
+            if n_ev:
+                steady_alerts = 0
+                for kind, slot, t_ev, v0, v1, v2 in zip(
+                        ev_kind[:n_ev].tolist(), ev_slot[:n_ev].tolist(), ev_t[:n_ev].tolist(),
+                        ev_v[:n_ev, 0].tolist(), ev_v[:n_ev, 1].tolist(),
+                        ev_v[:n_ev, 2].tolist(), strict=True):
+                    if kind == _EV_MOTOR:
+                        alerts = fdi.on_sample(t_ev, slot + 1, v0, v1, v2)
+                    elif kind == _EV_TICK:
+                        alerts = fdi.on_tick(t_ev)
+                    else:
+                        fdi.on_temperature(t_ev, slot - 3, v0)
+                        continue
+                    if alerts:
+                        out += alerts
+                        steady_alerts += len(alerts)
+                counts.alerts += steady_alerts
+            counts.frames += stop - row
+            if stop >= n:
+                break
+            # A frame that is not steady: the objects judge it, with the kernel's state.
+            # (A frame of no wheel's stream, e.g. EmulatorStatus, touches only the pipeline's
+            # own times and, through the status, the periods.)
+            i = stop
+            wheel_frame = int(ident[i]) in _SLOT_IDS
+            if wheel_frame:
+                front.store_tracks(data, _OK_POSITION)
+            front.store_pipeline()
+            periods = front.period_key()
+            alerts = self.on_frame(float(raw_t[i]), int(ident[i]), batch.data[i, :int(
+                batch.length[i])].tobytes(), is_extended_id=bool(batch.is_extended_id[i]),
+                is_remote_frame=bool(batch.is_remote_frame[i]),
+                is_error_frame=bool(batch.is_error_frame[i]), is_fd=bool(batch.is_fd[i]))
+            if alerts:
+                out += alerts
+            if not wheel_frame and front.period_key() != periods:
+                front.store_tracks(data, _OK_POSITION)
+                wheel_frame = True
+            if wheel_frame:
+                front.load_tracks()
+            front.load_pipeline()
+            row = stop + 1
+        front.store(data, _OK_POSITION)
+        return out
+
+    def _each_frame(self, batch: FrameBatch) -> list[AlertRecord]:
         out: list[AlertRecord] = []
         on_frame = self.on_frame
-        flags = batch.is_extended_id | batch.is_remote_frame | batch.is_error_frame | batch.is_fd
-        payloads = batch.payloads()
-        if not flags.any():
-            for t_s, ident, data in zip(batch.t_s.tolist(), batch.arbitration_id.tolist(),
-                                        payloads, strict=True):
-                alerts = on_frame(t_s, ident, data)
-                if alerts:
-                    out += alerts
-            return out
         for t_s, ident, data, ext, remote, error, fd in zip(
-                batch.t_s.tolist(), batch.arbitration_id.tolist(), payloads,
+                batch.t_s.tolist(), batch.arbitration_id.tolist(), batch.payloads(),
                 batch.is_extended_id.tolist(), batch.is_remote_frame.tolist(),
                 batch.is_error_frame.tolist(), batch.is_fd.tolist(), strict=True):
             alerts = on_frame(t_s, ident, data, is_extended_id=ext, is_remote_frame=remote,

@@ -1,0 +1,394 @@
+"""The pipeline's front end for a batch of frames: checker and stream judge as one compiled loop.
+
+:meth:`MonitorPipeline.on_batch <ground_station.pipeline.MonitorPipeline.on_batch>` hands a
+:class:`~ground_station.fastlog.FrameBatch` here. The wheels' MotorTelemetry and MotorThermal
+frames are judged by :func:`_steady_kernel` (numba), which does exactly what
+:class:`~protocols.checker.FrameChecker` and :class:`~protocols.stream.StreamMonitor` do for
+a frame in the *steady state*: shape and CRC good, the counter one on from the last accepted
+frame, within the clock and the token bucket, a plausible sample, the wheel's stream
+consistent, not held and without anomalies in its window, and the FDI's conflict alarm idle.
+For such a frame the checker's verdict is OK, the stream concludes nothing, the wheel's pending
+sample is released and this frame's becomes pending; the kernel writes that down (an *event*:
+a released sample, or a loss-watch tick when one is due) and goes on.
+
+Every other frame (the first of a stream, a gap, a repeat, a forger's conflict, a rejected or
+implausible frame, EmulatorStatus and RoverPose, anything of another identifier) stops the
+kernel. The frame then goes through :meth:`MonitorPipeline.on_frame` itself, with the state
+the kernel kept written back into the checker's and the stream judge's objects first and read
+again after, and the kernel resumes with the next frame. So the checker and stream judge stay
+the one definition of what a frame is; the kernel is their steady-state path, and
+``tests/ground_station/test_frontend.py`` checks that a batch gives the same alerts, counts
+and state as the same frames one by one, on logs with every kind of anomaly.
+
+The released samples go to :class:`~ground_station.fdi.RoverFdi` in frame order, as the
+per-frame path gives them.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any, cast
+
+import numpy as np
+import numpy.typing as npt
+
+from ground_station.detector_bank import _njit
+from protocols.crc import _REGISTER_AFTER_ID, CRC8_TABLE, CRC8_XOR_OUT
+from protocols.telemetry import (
+    CURRENT_A_PER_BIT,
+    MOTOR_TELEMETRY_IDS,
+    MOTOR_THERMAL_IDS,
+    SPEED_RAD_S_PER_BIT,
+    TEMPERATURE_C_PER_BIT,
+    THERMAL_CYCLE_S,
+    VOLTAGE_V_PER_BIT,
+    ThermalSample,
+)
+
+if TYPE_CHECKING:
+    from ground_station.pipeline import MonitorPipeline
+    from protocols.telemetry import MotorSample
+
+#: track slots: 0-3 the wheels' MotorTelemetry, 4-7 their MotorThermal
+SLOT_IDS = tuple(MOTOR_TELEMETRY_IDS) + tuple(MOTOR_THERMAL_IDS)
+N_SLOTS = len(SLOT_IDS)
+_SLOT_OF = np.full(0x800, -1, dtype=np.int64)
+for _j, _ident in enumerate(SLOT_IDS):
+    _SLOT_OF[_ident] = _j
+_CRC_TABLE = np.array(CRC8_TABLE, dtype=np.int64)
+_CRC_AFTER_ID = np.array(_REGISTER_AFTER_ID, dtype=np.int64)
+
+# event kinds
+EV_MOTOR = 1
+EV_THERMAL = 2
+EV_TICK = 3
+
+# scalar state (float64 vector ``g``)
+G_NEXT_TICK = 0
+G_FIRST_T = 1  # nan: none yet
+G_LAST_T = 2  # nan: none yet
+G_TICK_PERIOD = 3
+G_UNVERIFIABLE = 4
+G_AHEAD_TOL = 5
+G_RATE_MARGIN = 6
+G_HOLD_S = 7
+G_V_MAX = 8
+G_W_MAX = 9
+G_KE_HI = 10
+G_I_SCALE = 11
+G_I_FLOOR = 12
+G_TEMP_LO = 13
+G_TEMP_HI = 14
+N_G = 15
+
+# per-slot float state (``tf[slot, X]``)
+TF_LAST_T = 0
+TF_TOKENS = 1
+TF_TOKENS_T = 2
+TF_EXPECTED = 3
+TF_PERIOD = 4
+TF_CAP = 5
+TF_PEND_T = 6
+TF_PEND_0 = 7  # current A / temperature degC
+TF_PEND_1 = 8  # speed rad/s
+TF_PEND_2 = 9  # voltage V
+N_TF = 10
+
+# per-slot integer state (``ti[slot, X]``)
+TI_READY = 0  # the slot's state is steady (see load)
+TI_LAST = 1  # last accepted counter (checker and stream agree on it when ready)
+TI_RECEIVED = 2
+TI_OK = 3  # OK verdicts the kernel gave (added to the counts on store)
+TI_PENDING = 4  # a sample is pending
+TI_PEND_FRAME = 5  # the batch row of the pending sample, -1: from before this batch
+TI_LAST_FRAME = 6  # the batch row of the last accepted frame, -1: from before this batch
+TI_WHEEL_OK = 7  # the wheel's stream and conflict alarm are quiet
+N_TI = 8
+
+
+@_njit
+def _steady_kernel(start, t, ident, simple, data, g, tf, ti, last_anomaly_t, slot_of,
+                   crc_table, crc_after_id, ev_kind, ev_row, ev_slot, ev_t, ev_v, n_ev):
+    """Judge rows ``start..`` of the batch while they are steady (module docstring); return
+    ``(the first row that is not, events written)``."""
+    n = t.shape[0]
+    i = start
+    while i < n:
+        t_s = t[i]
+        ident_i = ident[i]
+        if not simple[i] or ident_i < 0 or ident_i >= 0x800 or not math.isfinite(t_s):
+            return i, n_ev
+        j = slot_of[ident_i]
+        if j < 0 or ti[j, TI_READY] == 0 or ti[j, TI_WHEEL_OK] == 0:
+            return i, n_ev
+        thermal = j >= 4
+        # checker: CRC, reserved bits, MotorThermal padding, the counter one on
+        reg = crc_after_id[ident_i]
+        for b in range(7):
+            reg = crc_table[reg ^ data[i, b]]
+        if data[i, 7] != (reg ^ CRC8_XOR_OUT) or (data[i, 6] & 0xF0) != 0:
+            return i, n_ev
+        if thermal and (data[i, 2] | data[i, 3] | data[i, 4] | data[i, 5]) != 0:
+            return i, n_ev
+        counter = data[i, 6] & 0x0F
+        if (counter - ti[j, TI_LAST]) % 16 != 1:
+            return i, n_ev
+        # stream: the counter against the clock
+        period = tf[j, TF_PERIOD]
+        last_t = tf[j, TF_LAST_T]
+        k = (t_s - last_t) / period
+        if k < g[G_UNVERIFIABLE] and 1.0 > k + g[G_AHEAD_TOL]:
+            return i, n_ev
+        # the token bucket
+        tokens = tf[j, TF_TOKENS]
+        tokens_t = tf[j, TF_TOKENS_T]
+        cap = tf[j, TF_CAP]
+        if t_s > tokens_t:
+            tokens += (t_s - tokens_t) / period * g[G_RATE_MARGIN]
+            if not tokens < cap:
+                tokens = cap
+            tokens_t = t_s
+        tokens -= 1.0
+        if tokens < 0.0:
+            return i, n_ev
+        # the sample, decoded as the checker decodes it, and its plausibility
+        if thermal:
+            raw = np.int64(data[i, 0]) | (np.int64(data[i, 1]) << 8)
+            if raw >= 32768:
+                raw -= 65536
+            v0 = raw * TEMPERATURE_C_PER_BIT
+            v1 = 0.0
+            v2 = 0.0
+            if not (g[G_TEMP_LO] <= v0 <= g[G_TEMP_HI]):
+                return i, n_ev
+        else:
+            raw0 = np.int64(data[i, 0]) | (np.int64(data[i, 1]) << 8)
+            raw1 = np.int64(data[i, 2]) | (np.int64(data[i, 3]) << 8)
+            raw2 = np.int64(data[i, 4]) | (np.int64(data[i, 5]) << 8)
+            if raw0 >= 32768:
+                raw0 -= 65536
+            if raw1 >= 32768:
+                raw1 -= 65536
+            if raw2 >= 32768:
+                raw2 -= 65536
+            v0 = raw0 * CURRENT_A_PER_BIT
+            v1 = raw1 * SPEED_RAD_S_PER_BIT
+            v2 = raw2 * VOLTAGE_V_PER_BIT
+            v_abs = abs(v2)
+            w_abs = abs(v1)
+            if not v_abs <= g[G_V_MAX] or not w_abs <= g[G_W_MAX]:
+                return i, n_ev
+            i_max = g[G_I_SCALE] * (v_abs + g[G_KE_HI] * w_abs) + g[G_I_FLOOR]
+            if not abs(v0) <= i_max:
+                return i, n_ev
+        # the wheel not held: no anomaly within hold_s
+        if not (t_s - last_anomaly_t[j % 4] >= g[G_HOLD_S]):
+            return i, n_ev
+        # steady: commit (checker OK, stream accept, release the pending sample)
+        ti[j, TI_LAST] = counter
+        ti[j, TI_OK] += 1
+        tf[j, TF_TOKENS] = tokens
+        tf[j, TF_TOKENS_T] = tokens_t
+        if t_s > last_t:
+            tf[j, TF_EXPECTED] += (t_s - last_t) / period
+            tf[j, TF_LAST_T] = t_s
+        ti[j, TI_RECEIVED] += 1
+        ti[j, TI_LAST_FRAME] = i
+        if ti[j, TI_PENDING] != 0:
+            ev_kind[n_ev] = EV_THERMAL if thermal else EV_MOTOR
+            ev_row[n_ev] = i
+            ev_slot[n_ev] = j
+            ev_t[n_ev] = tf[j, TF_PEND_T]
+            ev_v[n_ev, 0] = tf[j, TF_PEND_0]
+            ev_v[n_ev, 1] = tf[j, TF_PEND_1]
+            ev_v[n_ev, 2] = tf[j, TF_PEND_2]
+            n_ev += 1
+        ti[j, TI_PENDING] = 1
+        ti[j, TI_PEND_FRAME] = i
+        tf[j, TF_PEND_T] = t_s
+        tf[j, TF_PEND_0] = v0
+        tf[j, TF_PEND_1] = v1
+        tf[j, TF_PEND_2] = v2
+        # the pipeline: first and last frame time, the loss watch's tick
+        if math.isnan(g[G_FIRST_T]):
+            g[G_FIRST_T] = t_s
+        if math.isnan(g[G_LAST_T]) or t_s > g[G_LAST_T]:
+            g[G_LAST_T] = t_s
+        if t_s >= g[G_NEXT_TICK]:
+            ev_kind[n_ev] = EV_TICK
+            ev_row[n_ev] = i
+            ev_slot[n_ev] = -1
+            ev_t[n_ev] = t_s
+            n_ev += 1
+            g[G_NEXT_TICK] = t_s + g[G_TICK_PERIOD]
+        i += 1
+    return i, n_ev
+
+
+class BatchFrontEnd:
+    """The kernel's state for one :class:`MonitorPipeline`, loaded from and stored into the
+    pipeline's checker, stream judge and FDI objects around each stretch of steady rows."""
+
+    def __init__(self, pipeline: MonitorPipeline, tick_period_s: float) -> None:
+        self.p = pipeline
+        self.g = np.zeros(N_G)
+        self.tf = np.zeros((N_SLOTS, N_TF))
+        self.ti = np.zeros((N_SLOTS, N_TI), dtype=np.int64)
+        self.last_anomaly_t = np.zeros(4)
+        streams = pipeline.streams
+        cfg = streams.config
+        plaus = streams._plausible
+        g = self.g
+        g[G_TICK_PERIOD] = tick_period_s
+        g[G_UNVERIFIABLE] = cfg.unverifiable_periods
+        g[G_AHEAD_TOL] = cfg.ahead_tolerance
+        g[G_RATE_MARGIN] = cfg.rate_margin
+        g[G_HOLD_S] = cfg.hold_s
+        g[G_V_MAX] = plaus._v_max
+        g[G_W_MAX] = plaus._w_max
+        g[G_KE_HI] = plaus._ke_hi
+        g[G_I_SCALE] = plaus._i_scale
+        g[G_I_FLOOR] = plaus._i_floor
+        g[G_TEMP_LO] = plaus._temp_lo
+        g[G_TEMP_HI] = plaus._temp_hi
+        self._events: tuple[Any, ...] | None = None
+
+    # -- state in and out ----------------------------------------------------------------
+
+    def load(self) -> None:
+        """Read the objects' state into the arrays."""
+        self.load_tracks()
+        self.load_pipeline()
+
+    def store(self, data: npt.NDArray[np.uint8], ok_position: int) -> None:
+        """Write what the kernel did back into the objects."""
+        self.store_tracks(data, ok_position)
+        self.store_pipeline()
+
+    def period_key(self) -> tuple[Any, ...]:
+        """What the slots' periods follow (EmulatorStatus frames move it)."""
+        streams = self.p.streams
+        return (streams._rate_hz, streams._motor_period_s, streams._time_scale)
+
+    def load_tracks(self) -> None:
+        """The checker's and stream judge's state of the slots; which slots are steady."""
+        p = self.p
+        streams = p.streams
+        checker_streams = p.checker._streams
+        fdi = p.fdi
+        from ground_station.fdi import _IDLE
+
+        rate_known = streams._rate_hz is not None
+        cfg = streams.config
+        tf, ti = self.tf, self.ti
+        for w in range(4):
+            ws = streams._wheels[w + 1]
+            self.last_anomaly_t[w] = ws.last_anomaly_t
+            quiet = (not ws.alarmed and not ws.anomalies
+                     and fdi._conflict[w + 1].phase is _IDLE and not fdi._wheels[w + 1].held)
+            ti[w, TI_WHEEL_OK] = ti[w + 4, TI_WHEEL_OK] = int(quiet)
+        for j, ident in enumerate(SLOT_IDS):
+            track = streams._tracks[ident]
+            cs = checker_streams[ident]
+            thermal = j >= 4
+            if thermal:
+                period = THERMAL_CYCLE_S * streams._time_scale
+            elif streams._rate_hz is None and track.learnt_period_s is not None:
+                period = track.learnt_period_s
+            else:
+                period = streams._motor_period_s
+            ready = (cs.last is not None and cs.candidate is None and cs.run == 0
+                     and track.last_counter == cs.last and track.tokens is not None
+                     and track.first_t is not None and not track.missing
+                     and (thermal or rate_known or track.learnt_period_s is not None))
+            ti[j, TI_READY] = int(ready)
+            if not ready:
+                continue
+            pending = track.pending
+            ti[j, TI_LAST] = cs.last if cs.last is not None else -1
+            ti[j, TI_RECEIVED] = 0
+            ti[j, TI_OK] = 0
+            ti[j, TI_PENDING] = int(pending is not None)
+            ti[j, TI_PEND_FRAME] = -1
+            ti[j, TI_LAST_FRAME] = -1
+            tf[j, TF_LAST_T] = track.last_t
+            tf[j, TF_TOKENS] = track.tokens
+            tf[j, TF_TOKENS_T] = track.tokens_t
+            tf[j, TF_EXPECTED] = track.expected
+            tf[j, TF_PERIOD] = period
+            tf[j, TF_CAP] = cfg.burst_s / period + cfg.burst_slack
+            if pending is not None:
+                tf[j, TF_PEND_T] = track.pending_t
+                if isinstance(pending, ThermalSample):
+                    tf[j, TF_PEND_0] = pending.temperature_c
+                    tf[j, TF_PEND_1] = tf[j, TF_PEND_2] = 0.0
+                else:
+                    tf[j, TF_PEND_0] = pending.current_a
+                    tf[j, TF_PEND_1] = pending.speed_rad_s
+                    tf[j, TF_PEND_2] = pending.voltage_v
+
+    def load_pipeline(self) -> None:
+        p = self.p
+        g = self.g
+        g[G_NEXT_TICK] = p._next_tick_s
+        g[G_FIRST_T] = math.nan if p.first_frame_t_s is None else p.first_frame_t_s
+        g[G_LAST_T] = math.nan if p.last_frame_t_s is None else p.last_frame_t_s
+
+    def store_tracks(self, data: npt.NDArray[np.uint8], ok_position: int) -> None:
+        p = self.p
+        streams = p.streams
+        checker_streams = p.checker._streams
+        tf, ti = self.tf, self.ti
+        verdicts = p.counts.verdicts
+        for j, ident in enumerate(SLOT_IDS):
+            if not ti[j, TI_READY]:
+                continue
+            ok = int(ti[j, TI_OK])
+            if not ok:
+                continue
+            cs = checker_streams[ident]
+            track = streams._tracks[ident]
+            cs.last = int(ti[j, TI_LAST])
+            cs.counts[ok_position] += ok
+            verdicts[(j % 4) + 1]["ok"] += ok
+            track.last_counter = int(ti[j, TI_LAST])
+            track.last_t = float(tf[j, TF_LAST_T])
+            track.tokens = float(tf[j, TF_TOKENS])
+            track.tokens_t = float(tf[j, TF_TOKENS_T])
+            track.expected = float(tf[j, TF_EXPECTED])
+            track.received += int(ti[j, TI_RECEIVED])
+            track.last_frame = data[int(ti[j, TI_LAST_FRAME]), :8].tobytes()
+            row = int(ti[j, TI_PEND_FRAME])
+            if row >= 0:
+                track.pending = cast("MotorSample | ThermalSample",
+                                     cs.decode(data[row, :8].tobytes()))
+                track.pending_t = float(tf[j, TF_PEND_T])
+            ti[j, TI_OK] = 0
+            ti[j, TI_RECEIVED] = 0
+            ti[j, TI_PEND_FRAME] = -1
+            ti[j, TI_LAST_FRAME] = -1
+
+    def store_pipeline(self) -> None:
+        p = self.p
+        g = self.g
+        p._next_tick_s = float(g[G_NEXT_TICK])
+        p.first_frame_t_s = None if math.isnan(g[G_FIRST_T]) else float(g[G_FIRST_T])
+        p.last_frame_t_s = None if math.isnan(g[G_LAST_T]) else float(g[G_LAST_T])
+
+    def events(self, n: int) -> tuple[Any, ...]:
+        """Event buffers for a batch of ``n`` rows (at most a release and a tick per row)."""
+        if self._events is None or self._events[0].shape[0] < 2 * n + 1:
+            size = 2 * n + 1
+            self._events = (np.zeros(size, dtype=np.int64), np.zeros(size, dtype=np.int64),
+                            np.zeros(size, dtype=np.int64), np.zeros(size),
+                            np.zeros((size, 3)))
+        return self._events
+
+    def run(self, start: int, t: npt.NDArray[np.float64], ident: npt.NDArray[np.int64],
+            simple: npt.NDArray[np.bool_], data: npt.NDArray[np.uint8],
+            events: tuple[Any, ...]) -> tuple[int, int]:
+        ev_kind, ev_row, ev_slot, ev_t, ev_v = events
+        stop, n_ev = _steady_kernel(start, t, ident, simple, data, self.g, self.tf, self.ti,
+                                    self.last_anomaly_t, _SLOT_OF, _CRC_TABLE, _CRC_AFTER_ID,
+                                    ev_kind, ev_row, ev_slot, ev_t, ev_v, 0)
+        return int(stop), int(n_ev)

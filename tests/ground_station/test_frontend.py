@@ -1,0 +1,180 @@
+"""A batch of frames gives what the same frames give one by one.
+
+``MonitorPipeline.on_batch`` judges the wheels' steady frames in a compiled loop and hands
+every other frame to ``on_frame`` (``ground_station/frontend.py``). Compared here on emulator
+runs with shorts, with every attack of the stream tests merged in, and on genuine streams
+mutated at random (frames dropped, repeated, swapped, shifted in time, bit-flipped, forged,
+foreign identifiers and flags), cut into batches of random sizes: the alert records, the
+pipeline's counts, the checker's and stream judge's state and the FDI's snapshot are equal.
+"""
+
+from __future__ import annotations
+
+import random
+from typing import Any
+
+import can
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from emulator.faults import FaultModel, Schedule, ShortCircuitFault
+from emulator.mission import resolve_mission
+from emulator.runtime import EmulatorCore
+from emulator.sim import RoverSim
+from ground_station.fastlog import FrameBatch
+from ground_station.pipeline import MonitorPipeline
+from protocols.alerts import to_json
+from protocols.telemetry import encode_motor_telemetry
+
+Frame = tuple[float, int, bytes, dict[str, bool]]
+TRACK_FIELDS = ("last_counter", "last_t", "last_frame", "pending", "pending_t", "tokens",
+                "tokens_t", "expected", "received", "first_t", "lost_by_counter", "missing")
+
+
+def genuine(seed: int, seconds: float, faults: list[ShortCircuitFault] | None = None,
+            rate_hz: float = 100.0) -> list[Frame]:
+    sim = RoverSim(mission=resolve_mission("patrol"), faults=faults or [],
+                   rng=np.random.default_rng(seed))
+    core = EmulatorCore(sim, "rover1", rate_hz=rate_hz, rng=np.random.default_rng(seed + 1))
+    return [(1.8e9 + f.t_s, f.arbitration_id, bytes(f.data), {}) for f in core.advance_to(seconds)]
+
+
+def state(p: MonitorPipeline) -> dict[str, Any]:
+    streams = p.streams
+    tracks = {}
+    for ident, track in streams._tracks.items():
+        tracks[ident] = {name: getattr(track, name) for name in TRACK_FIELDS}
+        if streams._rate_hz is None:
+            # (With the motor rate known the period learnt is never used, and the batch path
+            # does not learn it; see ground_station/frontend.py.)
+            tracks[ident]["learnt_period_s"] = track.learnt_period_s
+    checker = {i: (s.last, s.candidate, s.run, list(s.counts), s.lost)
+               for i, s in p.checker._streams.items()}
+    wheels = {w: (list(ws.anomalies), ws.last_anomaly_t, ws.alarmed, ws.reason, ws.detail,
+                  dict(ws.counts)) for w, ws in streams._wheels.items()}
+    counts = (p.counts.frames, {w: dict(c) for w, c in p.counts.verdicts.items()},
+              p.counts.alerts)
+    return {"tracks": tracks, "checker": checker, "unknown": list(p.checker._unknown),
+            "wheels": wheels, "counts": counts, "snapshot": p.fdi.snapshot(),
+            "times": (p.first_frame_t_s, p.last_frame_t_s, p._next_tick_s),
+            "period": (streams._motor_period_s, streams._time_scale, streams._rate_hz),
+            "diagnosis": [p.fdi.diagnosis(w) for w in (1, 2, 3, 4)]}
+
+
+def batch_of(frames: list[Frame]) -> FrameBatch:
+    return FrameBatch.from_messages([can.Message(
+        timestamp=t, arbitration_id=ident, data=data, is_extended_id=flags.get("ext", False),
+        is_remote_frame=flags.get("remote", False), is_error_frame=flags.get("error", False),
+        is_fd=flags.get("fd", False), check=False) for t, ident, data, flags in frames])
+
+
+def one_by_one(frames: list[Frame]) -> tuple[list[str], dict[str, Any]]:
+    p = MonitorPipeline("rover1")
+    out = []
+    for t, ident, data, flags in frames:
+        out += p.on_frame(t, ident, data, is_extended_id=flags.get("ext", False),
+                          is_remote_frame=flags.get("remote", False),
+                          is_error_frame=flags.get("error", False), is_fd=flags.get("fd", False))
+    return [to_json(r) for r in out], state(p)
+
+
+def batched(frames: list[Frame], rng: random.Random) -> tuple[list[str], dict[str, Any]]:
+    p = MonitorPipeline("rover1")
+    out = []
+    i = 0
+    while i < len(frames):
+        size = rng.choice([1, 7, 64, 500, 4096])
+        out += p.on_batch(batch_of(frames[i:i + size]))
+        i += size
+    return [to_json(r) for r in out], state(p)
+
+
+def assert_same(frames: list[Frame], seed: int = 0) -> list[str]:
+    alerts, expected = one_by_one(frames)
+    got_alerts, got = batched(frames, random.Random(seed))
+    assert got_alerts == alerts
+    for key in expected:
+        assert got[key] == expected[key], key
+    return alerts
+
+
+def mutate(frames: list[Frame], rng: random.Random, n: int) -> list[Frame]:
+    out = list(frames)
+    for _ in range(n):
+        i = rng.randrange(len(out))
+        t, ident, data, flags = out[i]
+        kind = rng.randrange(9)
+        if kind == 0:
+            del out[i]
+        elif kind == 1:
+            out.insert(i, (t, ident, data, flags))  # a duplicate
+        elif kind == 2 and i + 1 < len(out):
+            out[i], out[i + 1] = out[i + 1], out[i]  # reordered
+        elif kind == 3:
+            out[i] = (t + rng.uniform(-0.05, 0.05), ident, data, flags)
+        elif kind == 4:
+            b = bytearray(data)
+            b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
+            out[i] = (t, ident, bytes(b), flags)
+        elif kind == 5 and ident in (0x201, 0x202, 0x203, 0x204):
+            counter = (data[6] + rng.choice([0, 1, 5])) & 0x0F
+            forged = encode_motor_telemetry(ident - 0x200, rng.uniform(-40, 40), 12.0, 6.5,
+                                            counter)
+            out.insert(i + 1, (t + 0.001, ident, forged, {}))
+        elif kind == 6:
+            out.insert(i, (t, rng.choice([0x100, 0x7FF, 0x205, 0x230]), data, {}))
+        elif kind == 7:
+            out[i] = (t, ident, data, {rng.choice(["ext", "remote", "error", "fd"]): True})
+        else:
+            out[i] = (t, ident, data[:rng.randrange(8)], flags)
+    return out
+
+
+@pytest.fixture(scope="module")
+def shorted() -> list[Frame]:
+    faults = [ShortCircuitFault(2, FaultModel.B, 0.3, Schedule(onset_s=6.0)),
+              ShortCircuitFault(4, FaultModel.A, 0.2, Schedule(onset_s=9.0))]
+    return genuine(3, 14.0, faults)
+
+
+def test_a_run_with_two_shorts_gives_the_same_in_batches(shorted: list[Frame]) -> None:
+    alerts = assert_same(shorted)
+    assert any('"short_circuit"' in a and '"confirmed"' in a for a in alerts)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_mutated_streams_give_the_same_in_batches(shorted: list[Frame], seed: int) -> None:
+    rng = random.Random(seed)
+    assert_same(mutate(shorted, rng, 60), seed)
+
+
+def test_attacks_and_a_silence_give_the_same_in_batches() -> None:
+    real = genuine(5, 10.0)
+    rng = random.Random(1)
+    # a forger one count ahead at 30 A on wheel 3 for 2 s, and 1.5 s of silence on wheel 1
+    attack = []
+    for t, ident, data, _ in real:
+        if ident == 0x203 and 1.8e9 + 3.0 <= t < 1.8e9 + 5.0:
+            attack.append((t + 0.001, ident,
+                           encode_motor_telemetry(3, 30.0, 12.0, 6.5, (data[6] + 1) & 0x0F), {}))
+    frames = sorted(real + attack, key=lambda f: f[0])
+    frames = [f for f in frames if not (f[1] == 0x201 and 1.8e9 + 6.0 <= f[0] < 1.8e9 + 7.5)]
+    alerts = assert_same(frames, rng.randrange(100))
+    assert any('"telemetry_conflict"' in a for a in alerts)
+    assert any('"telemetry_lost"' in a for a in alerts)
+
+
+def test_a_sender_without_status_frames_gives_the_same_in_batches() -> None:
+    # another simulator's stream: no EmulatorStatus, 200 Hz, the period learnt from the frames
+    frames = [f for f in genuine(7, 6.0, rate_hz=200.0) if f[1] != 0x210]
+    assert_same(frames, 3)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10 ** 6), mutations=st.integers(0, 40))
+def test_any_mutation_of_a_stream_gives_the_same_in_batches(seed: int, mutations: int) -> None:
+    rng = random.Random(seed)
+    frames = genuine(seed % 5, 3.0)
+    assert_same(mutate(frames, rng, mutations), seed)
