@@ -7,7 +7,10 @@ and .blf, then measures:
 * replay frames/s end to end (``rover-hil replay``'s function: read + check + detect), per
   format, beside a bare ``can.LogReader`` loop over the same file in the same run (in-process
   timing; the ratio is replay's speed as a fraction of the bare reading);
-* the per-frame cost of the pipeline alone (decode, check, detect) on frames in memory;
+* the same as whole processes (``rover-hil replay FILE`` against ``python -c`` with the bare
+  loop), start-up included, as the replay goal is set;
+* the per-frame cost of the pipeline alone (decode, check, detect) on frames in memory, frame
+  by frame (``on_frame``) and in batches (``on_batch``, what replay uses);
 * filterpy ``KalmanFilter.predict() + update()`` per call on a 1-state filter, the unit the
   paper's baseline spends per sample.
 
@@ -19,6 +22,8 @@ from __future__ import annotations
 
 import argparse
 import platform
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -31,6 +36,7 @@ from emulator.mission import builtin_mission
 from emulator.runtime import EmulatorCore
 from emulator.sim import RoverSim
 from ground_station.cli_replay import replay
+from ground_station.fastlog import FrameBatch
 from ground_station.pipeline import MonitorPipeline
 
 
@@ -52,6 +58,10 @@ def make_recording(path: Path, seconds: float, rate_hz: float) -> int:
             n += 1
     writer.stop()
     return n
+
+
+def whole_process(cmd: list[str]) -> None:
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
 def best_of(repeats: int, fn):  # type: ignore[no-untyped-def]
@@ -87,7 +97,17 @@ def main() -> None:
 
             dt_read, _ = best_of(args.repeats, bare_read)
             rows.append((f"bare can.LogReader loop {suffix}", n / dt_read, 1e6 * dt_read / n))
-            ratios.append((suffix, dt_read / dt))
+            ratios.append((suffix + " in-process", dt_read / dt))
+            # Whole processes, start-up included: `rover-hil replay` against a bare loop.
+            dt_proc, _ = best_of(args.repeats, lambda p=path: whole_process(
+                [sys.executable, "-m", "rover_hil", "replay", str(p), "--no-progress"]))
+            rows.append((f"process: rover-hil replay {suffix}", n / dt_proc, 1e6 * dt_proc / n))
+            dt_proc_read, _ = best_of(args.repeats, lambda p=path: whole_process(
+                [sys.executable, "-c", "import can, sys; "
+                 "print(sum(1 for _ in can.LogReader(sys.argv[1])))", str(p)]))
+            rows.append((f"process: bare can.LogReader loop {suffix}", n / dt_proc_read,
+                         1e6 * dt_proc_read / n))
+            ratios.append((suffix + " whole processes", dt_proc_read / dt_proc))
             if suffix == ".log":
                 msgs = list(can.LogReader(str(path)))
                 alerts = [r.headline() for r in result.alerts]
@@ -97,7 +117,19 @@ def main() -> None:
                 p.on_frame(m.timestamp, m.arbitration_id, m.data)
 
         dt, _ = best_of(args.repeats, pipeline_only)
-        rows.append(("pipeline in memory (check+detect)", len(msgs) / dt, 1e6 * dt / len(msgs)))
+        rows.append(("pipeline in memory, frame by frame", len(msgs) / dt,
+                     1e6 * dt / len(msgs)))
+        batches = [FrameBatch.from_messages(msgs[k:k + 8192]) for k in range(0, len(msgs), 8192)]
+        MonitorPipeline("rover1").on_batch(batches[0])  # the kernels loaded
+
+        def pipeline_batches() -> None:
+            p = MonitorPipeline("rover1")
+            for b in batches:
+                p.on_batch(b)
+
+        dt, _ = best_of(args.repeats, pipeline_batches)
+        rows.append(("pipeline in memory, batches of 8192", len(msgs) / dt,
+                     1e6 * dt / len(msgs)))
 
         from filterpy.kalman import KalmanFilter
 

@@ -1104,6 +1104,230 @@ def _gap_kernel(state: FloatArray, ch: int) -> None:
     _note_gap(state[ch])
 
 
+# -- the FDI's quiet path (ground_station/fdi_batch.py) ----------------------------------------
+# Here, beside _sample, which it calls: numba's disk cache is keyed on this file.
+
+# event kinds (as ground_station.frontend writes them)
+EV_MOTOR = 1
+EV_THERMAL = 2
+EV_TICK = 3
+
+# what stopped the kernel
+STOP_END = 0  # every event done
+STOP_SAMPLE = 1  # on_sample takes the event whole
+STOP_AFTER_DETECTOR = 2  # _after_detector goes on from the detector's verdict
+STOP_ERROR = 3  # the detector's arithmetic failed (WheelDetector.update raises)
+STOP_TICK = 4  # on_tick takes the event
+STOP_THERMAL = 5  # on_temperature (no state of the kernel's)
+
+# global floats
+G_T = 0  # RoverFdi._t, nan for None
+G_ROVER_RATE_T = 1
+G_ROVER_GOOD = 2
+G_ROVER_BAD = 3
+G_ROVER_CLOCK = 4
+G_ROVER_OK = 5
+G_MAX_LATE = 6
+G_LOST_AFTER = 7
+G_TAU = 8
+G_CORRUPT_HZ = 9
+G_CORRUPT_FRACTION = 10
+G_HORIZON = 11
+G_RECENT_MIN = 12
+N_FDI_G = 13
+
+# per-wheel floats
+W_T_LAST = 0
+W_RATE_T = 1
+W_GOOD = 2
+W_BAD = 3
+W_LOST_CLOCK = 4
+W_SHORT_CLOCK = 5
+W_CORRUPT_CLOCK = 6
+W_I = 7
+W_W = 8
+W_V = 9
+W_T0 = 10
+W_SI = 11
+W_SW = 12
+W_SV = 13
+W_DI = 14
+W_DW = 15
+W_QI = 16
+W_QW = 17
+W_PREV_I = 18
+W_PREV_W = 19
+W_BLOCK_END = 20
+N_FDI_W = 21
+
+# per-wheel integers
+I_STEADY = 0
+I_TICK_OK = 1
+I_FRAMES = 2
+I_N = 3
+I_HAS_PREV = 4
+I_QUIET = 5
+I_DIRTY = 6
+I_HAS_T_LAST = 7
+I_BLOCK_MIN = 8
+I_CHANNEL = 9
+N_FDI_I = 10
+
+
+@_njit
+def _fdi_kernel(e, n_ev, ev_kind, ev_slot, ev_t, ev_v, g, fw, iw, p, state, hist, rbuf, rhc):
+    """Events ``e..n_ev-1`` while they are quiet (module docstring); return ``(the first event
+    that is not, why: STOP_*, the detector's outcome code)``."""
+    never = -math.inf
+    while e < n_ev:
+        kind = ev_kind[e]
+        t = ev_t[e]
+        if kind == EV_TICK:
+            # checks first, nothing changed until every wheel is known quiet
+            for w in range(4):
+                if iw[w, I_TICK_OK] == 0:
+                    return e, STOP_TICK, 0
+                if iw[w, I_HAS_T_LAST] != 0 and t - fw[w, W_T_LAST] > g[G_LOST_AFTER]:
+                    return e, STOP_TICK, 0
+                rate_t = fw[w, W_RATE_T]
+                if rate_t != never:
+                    good = fw[w, W_GOOD]
+                    bad = fw[w, W_BAD]
+                    if t > rate_t:
+                        decay = math.exp(-(t - rate_t) / g[G_TAU])
+                        good *= decay
+                        bad *= decay
+                    total = good + bad
+                    if (bad / g[G_TAU] >= g[G_CORRUPT_HZ] and total > 0
+                            and bad / total >= g[G_CORRUPT_FRACTION]):
+                        return e, STOP_TICK, 0
+            if g[G_ROVER_OK] == 0.0:
+                return e, STOP_TICK, 0
+            rate_t = g[G_ROVER_RATE_T]
+            if rate_t != never:
+                good = g[G_ROVER_GOOD]
+                bad = g[G_ROVER_BAD]
+                if t > rate_t:
+                    decay = math.exp(-(t - rate_t) / g[G_TAU])
+                    good *= decay
+                    bad *= decay
+                total = good + bad
+                if (bad / g[G_TAU] >= g[G_CORRUPT_HZ] and total > 0
+                        and bad / total >= g[G_CORRUPT_FRACTION]):
+                    return e, STOP_TICK, 0
+            # quiet: on_tick's clocks and decays
+            if math.isnan(g[G_T]) or t > g[G_T]:
+                g[G_T] = t
+            for w in range(4):
+                if iw[w, I_HAS_T_LAST] != 0 and not t < fw[w, W_LOST_CLOCK]:
+                    fw[w, W_LOST_CLOCK] = t
+                rate_t = fw[w, W_RATE_T]
+                if rate_t != never:
+                    if t > rate_t:
+                        decay = math.exp(-(t - rate_t) / g[G_TAU])
+                        fw[w, W_GOOD] *= decay
+                        fw[w, W_BAD] *= decay
+                        fw[w, W_RATE_T] = t
+                    if not t < fw[w, W_CORRUPT_CLOCK]:
+                        fw[w, W_CORRUPT_CLOCK] = t
+                iw[w, I_DIRTY] = 1
+            rate_t = g[G_ROVER_RATE_T]
+            if rate_t != never:
+                if t > rate_t:
+                    decay = math.exp(-(t - rate_t) / g[G_TAU])
+                    g[G_ROVER_GOOD] *= decay
+                    g[G_ROVER_BAD] *= decay
+                    g[G_ROVER_RATE_T] = t
+                if not t < g[G_ROVER_CLOCK]:
+                    g[G_ROVER_CLOCK] = t
+            e += 1
+            continue
+        if kind != EV_MOTOR:
+            return e, STOP_THERMAL, 0
+        w = ev_slot[e]
+        if iw[w, I_STEADY] == 0:
+            return e, STOP_SAMPLE, 0
+        t_last = fw[w, W_T_LAST]
+        if t < t_last - g[G_MAX_LATE]:
+            return e, STOP_SAMPLE, 0
+        n = iw[w, I_N]
+        t0 = t if n == 0 else fw[w, W_T0]
+        if not (t - t0 < fw[w, W_BLOCK_END] or n + 1 < iw[w, I_BLOCK_MIN]):
+            return e, STOP_SAMPLE, 0  # the sample ends the estimator's block
+        current = ev_v[e, 0]
+        speed = ev_v[e, 1]
+        voltage = ev_v[e, 2]
+        # on_sample up to the detector
+        if math.isnan(g[G_T]) or t > g[G_T]:
+            g[G_T] = t
+        iw[w, I_FRAMES] += 1
+        iw[w, I_DIRTY] = 1
+        rate_t = fw[w, W_RATE_T]
+        if rate_t == never:
+            fw[w, W_RATE_T] = t
+        elif t > rate_t:
+            decay = math.exp(-(t - rate_t) / g[G_TAU])
+            fw[w, W_GOOD] *= decay
+            fw[w, W_BAD] *= decay
+            fw[w, W_RATE_T] = t
+        fw[w, W_GOOD] += 1.0
+        if not t < fw[w, W_LOST_CLOCK]:
+            fw[w, W_LOST_CLOCK] = t
+        ch = iw[w, I_CHANNEL]
+        outcome = _sample(p, state[ch], hist[ch], t, current, speed, voltage)
+        if outcome > OUTCOME_IGNORED:
+            return e, STOP_ERROR, outcome
+        if (state[ch, S_VERDICT + V_STATUS] == STATUS_FAULT
+                or state[ch, S_VERDICT + V_MODEL] != MODEL_NONE):
+            return e, STOP_AFTER_DETECTOR, outcome
+        # the quiet rest: recent samples, newest time and values, the estimator's block
+        cap = rbuf.shape[1]
+        head = rhc[w, 0]
+        count = rhc[w, 1]
+        k = (head + count) % cap
+        rbuf[w, k, 0] = t
+        rbuf[w, k, 1] = current
+        rbuf[w, k, 2] = speed
+        count += 1
+        recent_min = np.int64(g[G_RECENT_MIN])
+        if count > recent_min:
+            horizon = t - g[G_HORIZON]
+            while count > recent_min and rbuf[w, head, 0] < horizon:
+                head = (head + 1) % cap
+                count -= 1
+        rhc[w, 0] = head
+        rhc[w, 1] = count
+        if t > t_last:
+            fw[w, W_T_LAST] = t
+        fw[w, W_I] = current
+        fw[w, W_W] = speed
+        fw[w, W_V] = voltage
+        if n == 0:
+            fw[w, W_T0] = t
+        iw[w, I_N] = n + 1
+        fw[w, W_SI] += current
+        fw[w, W_SW] += speed
+        fw[w, W_SV] += voltage
+        if iw[w, I_HAS_PREV] != 0:
+            d_i = current - fw[w, W_PREV_I]
+            d_w = speed - fw[w, W_PREV_W]
+            fw[w, W_DI] += d_i * d_i
+            fw[w, W_DW] += d_w * d_w
+            if d_i != 0.0 and abs(d_i) < fw[w, W_QI]:
+                fw[w, W_QI] = abs(d_i)
+            if d_w != 0.0 and abs(d_w) < fw[w, W_QW]:
+                fw[w, W_QW] = abs(d_w)
+        fw[w, W_PREV_I] = current
+        fw[w, W_PREV_W] = speed
+        iw[w, I_HAS_PREV] = 1
+        if not t < fw[w, W_SHORT_CLOCK]:
+            fw[w, W_SHORT_CLOCK] = t
+        iw[w, I_QUIET] += 1
+        e += 1
+    return e, STOP_END, 0
+
+
+
 _compiled_once: list[bool] = []
 
 

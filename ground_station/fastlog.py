@@ -88,6 +88,29 @@ class FrameBatch:
         return [raw[i * width:i * width + int(k)] for i, k in enumerate(self.length.tolist())]
 
     @classmethod
+    def from_frames(cls, t_s: list[float], arbitration_id: list[int],
+                    payloads: list[bytes]) -> FrameBatch:
+        """Received data frames (standard identifiers, no flags) as a batch."""
+        n = len(t_s)
+        lengths = np.fromiter((len(d) for d in payloads), dtype=np.int64, count=n)
+        width = int(lengths.max()) if n else 0
+        if n and bool((lengths == width).all()):
+            data = np.frombuffer(b"".join(payloads), dtype=np.uint8).reshape(n, width).copy()
+        else:
+            data = np.zeros((n, width), dtype=np.uint8)
+            for i, d in enumerate(payloads):
+                data[i, :len(d)] = np.frombuffer(d, dtype=np.uint8)
+        false = np.zeros(n, dtype=bool)
+        channel = np.empty(n, dtype=object)
+        return cls(
+            t_s=np.array(t_s, dtype=np.float64),
+            arbitration_id=np.array(arbitration_id, dtype=np.int64),
+            is_extended_id=false, is_remote_frame=false.copy(), is_error_frame=false.copy(),
+            is_fd=false.copy(), is_rx=np.ones(n, dtype=bool), bitrate_switch=false.copy(),
+            error_state_indicator=false.copy(), dlc=lengths.copy(), length=lengths,
+            data=data, channel=channel)
+
+    @classmethod
     def from_messages(cls, messages: list[Any]) -> FrameBatch:
         """A batch of python-can ``Message`` objects (or anything with their attributes)."""
         n = len(messages)

@@ -38,8 +38,11 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
+
+import numpy as np
 
 from ground_station.detector import (
     DetectorConfig,
@@ -298,6 +301,96 @@ class _Rate:
             self.t_s = t_s
 
 
+class RecentStore:
+    """The wheels' recent samples ``(t, I, w)``, each wheel's a ring in one array row, oldest
+    first: the batch kernel (:mod:`ground_station.fdi_batch`) appends and drops in the same
+    arrays as :class:`RecentSamples` does."""
+
+    def __init__(self, rows: int, capacity: int = 1024) -> None:
+        self.buf = np.zeros((rows, capacity, 3))
+        #: per row: the oldest entry's index, and how many there are
+        self.hc = np.zeros((rows, 2), dtype=np.int64)
+
+    def reserve(self, extra: int) -> None:
+        """Room for ``extra`` more entries in every row (the rings unrolled into a larger
+        array)."""
+        cap = self.buf.shape[1]
+        need = int(self.hc[:, 1].max()) + extra
+        if need <= cap:
+            return
+        new_cap = cap
+        while new_cap < need:
+            new_cap *= 2
+        buf = np.zeros((self.buf.shape[0], new_cap, 3))
+        for r in range(self.buf.shape[0]):
+            head, count = (int(x) for x in self.hc[r])
+            idx = (head + np.arange(count)) % cap
+            buf[r, :count] = self.buf[r, idx]
+            self.hc[r, 0] = 0
+        self.buf = buf
+
+    def rows(self, r: int) -> list[tuple[float, float, float]]:
+        head, count = (int(x) for x in self.hc[r])
+        cap = self.buf.shape[1]
+        if head + count <= cap:
+            part = self.buf[r, head:head + count]
+        else:
+            part = np.concatenate((self.buf[r, head:], self.buf[r, :head + count - cap]))
+        return [(a, b, c) for a, b, c in part.tolist()]
+
+
+class RecentSamples:
+    """One wheel's row of a :class:`RecentStore`, used as a deque of ``(t, I, w)``: append,
+    popleft, len, indexing and iteration (oldest first)."""
+
+    __slots__ = ("store", "row")
+
+    def __init__(self, store: RecentStore, row: int) -> None:
+        self.store = store
+        self.row = row
+
+    def __len__(self) -> int:
+        return int(self.store.hc[self.row, 1])
+
+    def append(self, item: tuple[float, float, float]) -> None:
+        store, r = self.store, self.row
+        hc = store.hc
+        count = int(hc[r, 1])
+        if count >= store.buf.shape[1]:
+            store.reserve(1)
+        cap = store.buf.shape[1]
+        store.buf[r, (int(hc[r, 0]) + count) % cap] = item
+        hc[r, 1] = count + 1
+
+    def extend(self, items: Iterable[tuple[float, float, float]]) -> None:
+        for item in items:
+            self.append(item)
+
+    def popleft(self) -> tuple[float, float, float]:
+        store, r = self.store, self.row
+        hc = store.hc
+        head, count = int(hc[r, 0]), int(hc[r, 1])
+        if not count:
+            raise IndexError("pop from an empty RecentSamples")
+        a, b, c = store.buf[r, head].tolist()
+        hc[r, 0] = (head + 1) % store.buf.shape[1]
+        hc[r, 1] = count - 1
+        return (a, b, c)
+
+    def __getitem__(self, k: int) -> tuple[float, float, float]:
+        store, r = self.store, self.row
+        head, count = int(store.hc[r, 0]), int(store.hc[r, 1])
+        if k < 0:
+            k += count
+        if not 0 <= k < count:
+            raise IndexError("RecentSamples index out of range")
+        a, b, c = store.buf[r, (head + k) % store.buf.shape[1]].tolist()
+        return (a, b, c)
+
+    def __iter__(self) -> Iterator[tuple[float, float, float]]:
+        return iter(self.store.rows(self.row))
+
+
 def _recent_horizon_s(config: FdiConfig) -> float:
     """How far back the torque balance reads a wheel's samples at its last look ``span``
     after the change point: its own window from ``torque_before_s`` before the change, and the
@@ -313,7 +406,7 @@ def _recent_horizon_s(config: FdiConfig) -> float:
 
 class _Wheel:
     def __init__(self, rover: str, wheel: int, config: FdiConfig, seq: AlertSequence,
-                 bank: DetectorBank) -> None:
+                 bank: DetectorBank, recent: RecentSamples) -> None:
         self.wheel = wheel
         self.detector = WheelDetector(bank=bank)
         self.short = AlertLifecycle(rover, wheel, AlertKind.SHORT_CIRCUIT,
@@ -331,7 +424,7 @@ class _Wheel:
         #: (t, I, w) of the recent samples: at least _RECENT_MIN, and all within the rover's
         #: ``_recent_horizon_s`` (the torque balance's windows and the earlier moments it
         #: measures the spread at).
-        self.recent: deque[tuple[float, float, float]] = deque()
+        self.recent = recent
         self.torque_change: float | None = None  # change point the torque balance refers to
         self.torque_llr: float | None = None  # ln p(balance | B) / p(balance | A), or None
         self.torque_tried = False
@@ -392,8 +485,11 @@ class RoverFdi:
 
         #: The four wheels' detectors: channels 0-3 of one bank (one set of arrays).
         self.bank = DetectorBank(self.config.detector, 0)
-        self._wheels = {w: _Wheel(rover_id, w, self.config, self.sequence, self.bank)
-                        for w in WHEELS}
+        #: The wheels' recent samples, in one array (rows in the order of WHEELS).
+        self.recent = RecentStore(len(WHEELS))
+        self._wheels = {w: _Wheel(rover_id, w, self.config, self.sequence, self.bank,
+                                  RecentSamples(self.recent, k))
+                        for k, w in enumerate(WHEELS)}
         self._rover_rate = _Rate(self.config.corrupt_window_s)
         self._rover_corrupt = AlertLifecycle(
             rover_id, None, AlertKind.TELEMETRY_CORRUPT, self.config.corrupt_lifecycle,
@@ -472,6 +568,14 @@ class RoverFdi:
         if rec is not None:
             out.append(rec)
         verdict = ws.detector.update(t_s, current_a, speed_rad_s, voltage_v)
+        return self._after_detector(ws, t_s, current_a, speed_rad_s, voltage_v, verdict, t_last,
+                                    out)
+
+    def _after_detector(self, ws: _Wheel, t_s: float, current_a: float, speed_rad_s: float,
+                        voltage_v: float, verdict: WheelVerdict, t_last: float | None,
+                        out: list[AlertRecord]) -> list[AlertRecord]:
+        """The rest of :meth:`on_sample` once the detector has seen the sample (``t_last``: the
+        wheel's newest time before it); the batch kernel goes on from here where it cannot."""
         recent = ws.recent
         recent.append((t_s, current_a, speed_rad_s))
         if len(recent) > _RECENT_MIN:

@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 import numpy.typing as npt
 
+from ground_station import detector_bank as _db
 from ground_station.detector_bank import _njit
 from protocols.crc import _REGISTER_AFTER_ID, CRC8_TABLE, CRC8_XOR_OUT
 from protocols.telemetry import (
@@ -58,10 +59,11 @@ for _j, _ident in enumerate(SLOT_IDS):
 _CRC_TABLE = np.array(CRC8_TABLE, dtype=np.int64)
 _CRC_AFTER_ID = np.array(_REGISTER_AFTER_ID, dtype=np.int64)
 
-# event kinds
+# event kinds (the FDI's quiet path reads the same codes)
 EV_MOTOR = 1
 EV_THERMAL = 2
 EV_TICK = 3
+assert (EV_MOTOR, EV_THERMAL, EV_TICK) == (_db.EV_MOTOR, _db.EV_THERMAL, _db.EV_TICK)
 
 # scalar state (float64 vector ``g``)
 G_NEXT_TICK = 0
@@ -79,7 +81,12 @@ G_I_SCALE = 11
 G_I_FLOOR = 12
 G_TEMP_LO = 13
 G_TEMP_HI = 14
-N_G = 15
+G_CRC_XOR = 15
+G_CURRENT_BIT = 16
+G_SPEED_BIT = 17
+G_VOLTAGE_BIT = 18
+G_TEMPERATURE_BIT = 19
+N_G = 20
 
 # per-slot float state (``tf[slot, X]``)
 TF_LAST_T = 0
@@ -126,7 +133,7 @@ def _steady_kernel(start, t, ident, simple, data, g, tf, ti, last_anomaly_t, slo
         reg = crc_after_id[ident_i]
         for b in range(7):
             reg = crc_table[reg ^ data[i, b]]
-        if data[i, 7] != (reg ^ CRC8_XOR_OUT) or (data[i, 6] & 0xF0) != 0:
+        if data[i, 7] != (reg ^ np.int64(g[G_CRC_XOR])) or (data[i, 6] & 0xF0) != 0:
             return i, n_ev
         if thermal and (data[i, 2] | data[i, 3] | data[i, 4] | data[i, 5]) != 0:
             return i, n_ev
@@ -156,7 +163,7 @@ def _steady_kernel(start, t, ident, simple, data, g, tf, ti, last_anomaly_t, slo
             raw = np.int64(data[i, 0]) | (np.int64(data[i, 1]) << 8)
             if raw >= 32768:
                 raw -= 65536
-            v0 = raw * TEMPERATURE_C_PER_BIT
+            v0 = raw * g[G_TEMPERATURE_BIT]
             v1 = 0.0
             v2 = 0.0
             if not (g[G_TEMP_LO] <= v0 <= g[G_TEMP_HI]):
@@ -171,9 +178,9 @@ def _steady_kernel(start, t, ident, simple, data, g, tf, ti, last_anomaly_t, slo
                 raw1 -= 65536
             if raw2 >= 32768:
                 raw2 -= 65536
-            v0 = raw0 * CURRENT_A_PER_BIT
-            v1 = raw1 * SPEED_RAD_S_PER_BIT
-            v2 = raw2 * VOLTAGE_V_PER_BIT
+            v0 = raw0 * g[G_CURRENT_BIT]
+            v1 = raw1 * g[G_SPEED_BIT]
+            v2 = raw2 * g[G_VOLTAGE_BIT]
             v_abs = abs(v2)
             w_abs = abs(v1)
             if not v_abs <= g[G_V_MAX] or not w_abs <= g[G_W_MAX]:
@@ -251,6 +258,13 @@ class BatchFrontEnd:
         g[G_I_FLOOR] = plaus._i_floor
         g[G_TEMP_LO] = plaus._temp_lo
         g[G_TEMP_HI] = plaus._temp_hi
+        # (Passed, not read as globals: numba's disk cache would keep another module's old
+        # values.)
+        g[G_CRC_XOR] = CRC8_XOR_OUT
+        g[G_CURRENT_BIT] = CURRENT_A_PER_BIT
+        g[G_SPEED_BIT] = SPEED_RAD_S_PER_BIT
+        g[G_VOLTAGE_BIT] = VOLTAGE_V_PER_BIT
+        g[G_TEMPERATURE_BIT] = TEMPERATURE_C_PER_BIT
         self._events: tuple[Any, ...] | None = None
 
     # -- state in and out ----------------------------------------------------------------

@@ -55,7 +55,6 @@ _WRONG_LENGTH = Verdict.WRONG_LENGTH
 _BAD_FORMAT = Verdict.BAD_FORMAT
 #: where the checker counts its OK verdicts (the batch front end adds its own to them)
 _OK_POSITION = list(Verdict).index(Verdict.OK)
-_EV_MOTOR, _EV_THERMAL, _EV_TICK = 1, 2, 3
 #: the identifiers the batch front end judges (the wheels' MotorTelemetry and MotorThermal)
 _SLOT_IDS = frozenset(MOTOR_TELEMETRY_IDS) | frozenset(MOTOR_THERMAL_IDS)
 
@@ -64,7 +63,10 @@ def canonical_times(t_s: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """:func:`canonical_time_s` of every element (the distinct values formatted once)."""
     values, where = np.unique(t_s, return_inverse=True)
     canonical = np.array([float(f"{v:f}") for v in values.tolist()], dtype=np.float64)
-    return canonical[where.reshape(-1)]
+    out = canonical[where.reshape(-1)]
+    zero = t_s == 0.0
+    out[zero] = t_s[zero]  # (unique takes -0.0 for 0.0; each formats as itself)
+    return out
 
 
 def canonical_time_s(t_s: float) -> float:
@@ -128,6 +130,10 @@ class MonitorPipeline:
         self._memo_raw_t_s = math.nan
         self._memo_t_s = math.nan
         self._front: Any = None  # the batch front end, made at the first batch
+        self._fdi_batch: Any = None  # and the FDI's quiet path
+        #: Called before on_frame hands the FDI a frame's news (batch mode: the FDI's quiet
+        #: path writes its state back first), else None.
+        self._before_fdi: Callable[[], None] | None = None
 
     def on_frame(self, t_s: float, arbitration_id: int, data: bytes | bytearray | memoryview,
                  *, is_extended_id: bool = False, is_remote_frame: bool = False,
@@ -172,12 +178,16 @@ class MonitorPipeline:
         if not accepted and (verdict is _BAD_CRC or verdict is _WRONG_LENGTH
                              or verdict is _BAD_FORMAT):
             # UNKNOWN_ID is only counted: a shared bus carries other nodes' frames.
+            if self._before_fdi is not None:
+                self._before_fdi()
             out += self.fdi.on_corrupt(t, wheel or None)
         if self.last_frame_t_s is None or t > self.last_frame_t_s:
             self.last_frame_t_s = t
         if self.first_frame_t_s is None:
             self.first_frame_t_s = t
         if t >= self._next_tick_s:
+            if self._before_fdi is not None:
+                self._before_fdi()
             out += self.fdi.on_tick(t)
             self._next_tick_s = t + TICK_PERIOD_S
         counts.alerts += len(out)
@@ -260,63 +270,133 @@ class MonitorPipeline:
         raw_t = batch.t_s
         t = canonical_times(raw_t)
         ident = batch.arbitration_id
-        flags = batch.is_extended_id | batch.is_remote_frame | batch.is_error_frame | batch.is_fd
-        simple = ~flags & (batch.length == 8)
+        odd = batch.is_extended_id | batch.is_remote_frame | batch.is_error_frame | batch.is_fd
+        simple = ~odd & (batch.length == 8)
         data = batch.data
         if data.shape[1] < 8:
             data = np.zeros((n, 8), dtype=np.uint8)
         events = front.events(n)
-        ev_kind, ev_row, ev_slot, ev_t, ev_v = events
-        fdi = self.fdi
+        fb = self._fdi_batch
+        if fb is None:
+            from ground_station.fdi_batch import FdiBatch
+
+            fb = self._fdi_batch = FdiBatch(self.fdi)
         out: list[AlertRecord] = []
         counts = self.counts
+        # dirty: the kernel moved on from the FDI's objects; touched: Python is moving them
+        flags = {"dirty": False, "touched": False}
+
+        def before_fdi() -> None:
+            if flags["dirty"]:
+                fb.store()
+                flags["dirty"] = False
+            flags["touched"] = True
+
         row = 0
         front.load()
-        while row < n:
-            stop, n_ev = front.run(row, t, ident, simple, data, events)
-            if n_ev:
-                steady_alerts = 0
-                for kind, slot, t_ev, v0, v1, v2 in zip(
-                        ev_kind[:n_ev].tolist(), ev_slot[:n_ev].tolist(), ev_t[:n_ev].tolist(),
-                        ev_v[:n_ev, 0].tolist(), ev_v[:n_ev, 1].tolist(),
-                        ev_v[:n_ev, 2].tolist(), strict=True):
-                    if kind == _EV_MOTOR:
-                        alerts = fdi.on_sample(t_ev, slot + 1, v0, v1, v2)
-                    elif kind == _EV_TICK:
-                        alerts = fdi.on_tick(t_ev)
-                    else:
-                        fdi.on_temperature(t_ev, slot - 3, v0)
-                        continue
-                    if alerts:
-                        out += alerts
-                        steady_alerts += len(alerts)
-                counts.alerts += steady_alerts
-            counts.frames += stop - row
-            if stop >= n:
+        fb.load()
+        self._before_fdi = before_fdi
+        try:
+            while row < n:
+                stop, n_ev = front.run(row, t, ident, simple, data, events)
+                if n_ev:
+                    flags["dirty"] = True
+                    out += self._events(fb, n_ev, events)
+                counts.frames += stop - row
+                if stop >= n:
+                    break
+                # A frame that is not steady: the objects judge it, with the kernels' state.
+                # (A frame of no wheel's stream, e.g. EmulatorStatus, touches only the
+                # pipeline's own times, through the status the periods, and the FDI only if
+                # it ticks or is corrupt: before_fdi.)
+                i = stop
+                wheel_frame = int(ident[i]) in _SLOT_IDS
+                if wheel_frame:
+                    front.store_tracks(data, _OK_POSITION)
+                    before_fdi()
+                front.store_pipeline()
+                periods = front.period_key()
+                alerts = self.on_frame(float(raw_t[i]), int(ident[i]), batch.data[i, :int(
+                    batch.length[i])].tobytes(), is_extended_id=bool(batch.is_extended_id[i]),
+                    is_remote_frame=bool(batch.is_remote_frame[i]),
+                    is_error_frame=bool(batch.is_error_frame[i]), is_fd=bool(batch.is_fd[i]))
+                if alerts:
+                    out += alerts
+                if not wheel_frame and front.period_key() != periods:
+                    front.store_tracks(data, _OK_POSITION)
+                    wheel_frame = True
+                if wheel_frame:
+                    front.load_tracks()
+                front.load_pipeline()
+                if flags["touched"]:
+                    fb.load()  # the FDI's objects moved on
+                    flags["touched"] = False
+                row = stop + 1
+        finally:
+            self._before_fdi = None
+            front.store(data, _OK_POSITION)
+            before_fdi()
+        return out
+
+    def _events(self, fb: Any, n_ev: int, events: tuple[Any, ...]) -> list[AlertRecord]:
+        """The FDI's share of the front end's events, quiet ones in the kernel."""
+        from ground_station.detector_bank import _raise_for
+        from ground_station.fdi_batch import (
+            STOP_AFTER_DETECTOR,
+            STOP_END,
+            STOP_ERROR,
+            STOP_SAMPLE,
+            STOP_THERMAL,
+            STOP_TICK,
+        )
+
+        ev_kind, _, ev_slot, ev_t, ev_v = events
+        fdi = self.fdi
+        bank_cache = fdi.bank._cache
+        out: list[AlertRecord] = []
+        n_alerts = 0
+        e = 0
+        # Room for every event's sample in any wheel's ring (each event adds at most one,
+        # in the kernel or in Python), so the kernel never runs out.
+        fdi.recent.reserve(n_ev)
+        while e < n_ev:
+            e, why, outcome = fb.run(e, n_ev, events)
+            if why == STOP_END:
                 break
-            # A frame that is not steady: the objects judge it, with the kernel's state.
-            # (A frame of no wheel's stream, e.g. EmulatorStatus, touches only the pipeline's
-            # own times and, through the status, the periods.)
-            i = stop
-            wheel_frame = int(ident[i]) in _SLOT_IDS
-            if wheel_frame:
-                front.store_tracks(data, _OK_POSITION)
-            front.store_pipeline()
-            periods = front.period_key()
-            alerts = self.on_frame(float(raw_t[i]), int(ident[i]), batch.data[i, :int(
-                batch.length[i])].tobytes(), is_extended_id=bool(batch.is_extended_id[i]),
-                is_remote_frame=bool(batch.is_remote_frame[i]),
-                is_error_frame=bool(batch.is_error_frame[i]), is_fd=bool(batch.is_fd[i]))
+            slot = int(ev_slot[e])
+            t_ev = float(ev_t[e])
+            v0, v1, v2 = ev_v[e].tolist()
+            alerts: list[AlertRecord] = []
+            if why == STOP_THERMAL:
+                fdi.on_temperature(t_ev, slot - 3, v0)
+            elif why == STOP_TICK:
+                fb.store()
+                alerts = fdi.on_tick(t_ev)
+                fb.load()
+            else:
+                # (Any wheel's judgement may read any detector's latest verdict.)
+                for ch in range(len(bank_cache)):
+                    bank_cache[ch] = None
+                fb.store_wheel(slot)
+                fb.store_global()
+                if why == STOP_SAMPLE:
+                    alerts = fdi.on_sample(t_ev, slot + 1, v0, v1, v2)
+                elif why == STOP_AFTER_DETECTOR:
+                    ws = fdi._wheels[slot + 1]
+                    verdict = ws.detector.verdict
+                    assert verdict is not None
+                    alerts = fdi._after_detector(ws, t_ev, v0, v1, v2, verdict, ws.t_last, [])
+                else:
+                    assert why == STOP_ERROR
+                    fb.store()
+                    _raise_for(outcome)
+                fb.load_wheel(slot)
+                fb.load_global()
             if alerts:
                 out += alerts
-            if not wheel_frame and front.period_key() != periods:
-                front.store_tracks(data, _OK_POSITION)
-                wheel_frame = True
-            if wheel_frame:
-                front.load_tracks()
-            front.load_pipeline()
-            row = stop + 1
-        front.store(data, _OK_POSITION)
+                n_alerts += len(alerts)
+            e += 1
+        self.counts.alerts += n_alerts
         return out
 
     def _each_frame(self, batch: FrameBatch) -> list[AlertRecord]:

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from ground_station.fastlog import FrameBatch
 from ground_station.pipeline import MonitorPipeline
 from protocols.alerts import AlertRecord
 from protocols.telemetry import (
@@ -38,6 +39,9 @@ from protocols.telemetry import (
     motor_telemetry_id,
 )
 from rover_hil.results import Silence
+
+#: frames per MonitorPipeline.on_batch call of feed_pipeline
+_BATCH_FRAMES = 8192
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -184,14 +188,19 @@ def encode_frames(stream: FrameStream, status_t_s: Sequence[float],
 def feed_pipeline(pipeline: MonitorPipeline, frames: Sequence[Frame], start_s: float,
                   end_s: float) -> list[AlertRecord]:
     """Feed the frames received in ``[start_s, end_s]`` to ``pipeline``; return every record."""
-    out: list[AlertRecord] = []
-    on_frame = pipeline.on_frame
+    chosen: list[Frame] = []
     for f in frames:
         if f.t_s < start_s:
             continue
         if f.t_s > end_s:
             break
-        out += on_frame(f.t_s, f.arbitration_id, f.data)
+        chosen.append(f)
+    # In batches (MonitorPipeline.on_batch: the same records as frame by frame).
+    out: list[AlertRecord] = []
+    for k in range(0, len(chosen), _BATCH_FRAMES):
+        part = chosen[k:k + _BATCH_FRAMES]
+        out += pipeline.on_batch(FrameBatch.from_frames(
+            [f.t_s for f in part], [f.arbitration_id for f in part], [f.data for f in part]))
     return out
 
 

@@ -24,7 +24,7 @@ from emulator.mission import resolve_mission
 from emulator.runtime import EmulatorCore
 from emulator.sim import RoverSim
 from ground_station.fastlog import FrameBatch
-from ground_station.pipeline import MonitorPipeline
+from ground_station.pipeline import MonitorPipeline, canonical_time_s, canonical_times
 from protocols.alerts import to_json
 from protocols.telemetry import encode_motor_telemetry
 
@@ -56,7 +56,25 @@ def state(p: MonitorPipeline) -> dict[str, Any]:
                   dict(ws.counts)) for w, ws in streams._wheels.items()}
     counts = (p.counts.frames, {w: dict(c) for w, c in p.counts.verdicts.items()},
               p.counts.alerts)
-    return {"tracks": tracks, "checker": checker, "unknown": list(p.checker._unknown),
+    fdi = {}
+    for w, ws in p.fdi._wheels.items():
+        est = ws.estimator
+        fdi[w] = {
+            "rate": (ws.rate.t_s, ws.rate.good, ws.rate.bad),
+            "lifecycles": [(life.clock_s, life.quiet, life.phase, life._tokens)
+                           for life in (ws.lost, ws.short, ws.corrupt)],
+            "estimator": (est._n, est._t0, est._si, est._sw, est._sv, est._di, est._dw,
+                          est._q_i, est._q_w, est._prev_i, est._prev_w, est.estimate),
+            "recent": list(ws.recent),
+            "wheel": (ws.t_last, ws.values, ws.frames, ws.stale, ws.silent, ws.changed,
+                      ws.model, ws.ratio, ws.ratio_sigma, ws.pattern, ws.duty,
+                      ws.last_nominal, ws.nominal_run, ws.held, ws.temperature_c),
+            "verdict": ws.detector.verdict,
+        }
+    rover = (p.fdi._t, p.fdi._rover_rate.t_s, p.fdi._rover_rate.good, p.fdi._rover_rate.bad,
+             p.fdi._rover_corrupt.clock_s, p.fdi._rover_corrupt.quiet)
+    return {"fdi": fdi, "rover": rover, "tracks": tracks, "checker": checker,
+            "unknown": list(p.checker._unknown),
             "wheels": wheels, "counts": counts, "snapshot": p.fdi.snapshot(),
             "times": (p.first_frame_t_s, p.last_frame_t_s, p._next_tick_s),
             "period": (streams._motor_period_s, streams._time_scale, streams._rate_hz),
@@ -178,3 +196,40 @@ def test_any_mutation_of_a_stream_gives_the_same_in_batches(seed: int, mutations
     rng = random.Random(seed)
     frames = genuine(seed % 5, 3.0)
     assert_same(mutate(frames, rng, mutations), seed)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                          st.sampled_from([0.0, -0.0, 1.8e9 + 0.0000005, 1.8e9])),
+                max_size=60))
+def test_a_batch_s_canonical_times_are_each_frame_s(values: list[float]) -> None:
+    got = canonical_times(np.array(values, dtype=np.float64)).tolist()
+    want = [canonical_time_s(v) for v in values]
+    assert [repr(x) for x in got] == [repr(x) for x in want]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 3), st.sampled_from(["append", "pop", "get", "iter"]),
+                          st.floats(-1e6, 1e6)), max_size=300),
+       st.integers(1, 8))
+def test_the_recent_samples_behave_as_a_deque(ops: list[tuple[int, str, float]],
+                                              capacity: int) -> None:
+    from collections import deque
+
+    from ground_station.fdi import RecentSamples, RecentStore
+
+    store = RecentStore(4, capacity)
+    rows = [RecentSamples(store, r) for r in range(4)]
+    refs: list[deque[tuple[float, float, float]]] = [deque() for _ in range(4)]
+    for r, op, x in ops:
+        row, ref = rows[r], refs[r]
+        if op == "append":
+            row.append((x, -x, 2.0 * x))
+            ref.append((x, -x, 2.0 * x))
+        elif op == "pop" and ref:
+            assert row.popleft() == ref.popleft()
+        elif op == "get" and ref:
+            assert row[0] == ref[0] and row[-1] == ref[-1]
+        if op == "iter" and r == 0:
+            store.reserve(int(abs(x)) % 20)  # growing keeps every row's order
+        assert len(row) == len(ref) and list(row) == list(ref)

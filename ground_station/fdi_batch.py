@@ -1,0 +1,246 @@
+"""The FDI's quiet path for a batch of released samples and ticks, as one compiled loop.
+
+:mod:`ground_station.frontend` turns a batch of frames into *events*: samples released to a
+wheel's diagnosis, and the loss watch's ticks. Most of them find the wheel *quiet*: no short
+open or starting, no loss or corruption alarm, the estimate inside its band, no episode
+under way, and the sample not ending an estimator block. For those, :meth:`RoverFdi.on_sample
+<ground_station.fdi.RoverFdi.on_sample>` and :meth:`~ground_station.fdi.RoverFdi.on_tick` do
+the same few things every time: move the lifecycles' clocks, decay the corrupt-frame rates,
+step the detector (the same compiled ``_sample`` of :mod:`ground_station.detector_bank`, on the
+same state arrays), keep the recent samples (:class:`~ground_station.fdi.RecentStore`, the
+same arrays) and add the sample to the estimator's block. :func:`_fdi_kernel` does exactly
+that, and stops at the first event that is not quiet:
+
+* a sample of a wheel that is not quiet, that ends an estimator block, or that comes too late:
+  :meth:`RoverFdi.on_sample` takes it whole;
+* a sample after which the detector names a model or the change test fires: the kernel has
+  done what ``on_sample`` does up to the detector, and
+  :meth:`RoverFdi._after_detector <ground_station.fdi.RoverFdi._after_detector>` does the rest;
+* a tick that finds a wheel silent or a corrupt-frame rate active: :meth:`RoverFdi.on_tick`.
+
+Around each of those, the state the kernel keeps (:class:`FdiBatch`) is written back into the
+FDI's objects and read again after, so the FDI's Python stays the one definition of the
+diagnosis and the kernel is its quiet path. ``tests/ground_station/test_frontend.py`` checks
+that a batch gives the same alerts and the same FDI state as frame by frame.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+# The kernel lives beside the detector's (numba's disk cache follows the file a function is
+# in, not the functions it calls: in another module it would keep an old detector).
+from ground_station.detector_bank import (
+    EV_MOTOR,
+    EV_THERMAL,
+    EV_TICK,
+    G_CORRUPT_FRACTION,
+    G_CORRUPT_HZ,
+    G_HORIZON,
+    G_LOST_AFTER,
+    G_MAX_LATE,
+    G_RECENT_MIN,
+    G_ROVER_BAD,
+    G_ROVER_CLOCK,
+    G_ROVER_GOOD,
+    G_ROVER_OK,
+    G_ROVER_RATE_T,
+    G_T,
+    G_TAU,
+    I_BLOCK_MIN,
+    I_CHANNEL,
+    I_DIRTY,
+    I_FRAMES,
+    I_HAS_PREV,
+    I_HAS_T_LAST,
+    I_N,
+    I_QUIET,
+    I_STEADY,
+    I_TICK_OK,
+    N_FDI_G,
+    N_FDI_I,
+    N_FDI_W,
+    STOP_AFTER_DETECTOR,
+    STOP_END,
+    STOP_ERROR,
+    STOP_SAMPLE,
+    STOP_THERMAL,
+    STOP_TICK,
+    W_BAD,
+    W_BLOCK_END,
+    W_CORRUPT_CLOCK,
+    W_DI,
+    W_DW,
+    W_GOOD,
+    W_I,
+    W_LOST_CLOCK,
+    W_PREV_I,
+    W_PREV_W,
+    W_QI,
+    W_QW,
+    W_RATE_T,
+    W_SHORT_CLOCK,
+    W_SI,
+    W_SV,
+    W_SW,
+    W_T0,
+    W_T_LAST,
+    W_V,
+    W_W,
+    _fdi_kernel,
+)
+
+__all__ = ["EV_MOTOR", "EV_THERMAL", "EV_TICK", "STOP_AFTER_DETECTOR", "STOP_END",
+           "STOP_ERROR", "STOP_SAMPLE", "STOP_THERMAL", "STOP_TICK", "FdiBatch"]
+
+if TYPE_CHECKING:
+    from ground_station.fdi import RoverFdi
+
+class FdiBatch:
+    """The kernel's state for one :class:`~ground_station.fdi.RoverFdi`, read from and
+    written into its objects around every event the kernel leaves to them."""
+
+    def __init__(self, fdi: RoverFdi) -> None:
+        from ground_station.fdi import _RECENT_MIN, WHEELS
+
+        self.fdi = fdi
+        self.wheels = [fdi._wheels[w] for w in WHEELS]
+        cfg = fdi.config
+        self.g = np.zeros(N_FDI_G)
+        self.fw = np.zeros((4, N_FDI_W))
+        self.iw = np.zeros((4, N_FDI_I), dtype=np.int64)
+        g = self.g
+        g[G_MAX_LATE] = fdi._max_late_s
+        g[G_LOST_AFTER] = fdi._lost_after_s
+        g[G_TAU] = cfg.corrupt_window_s
+        g[G_CORRUPT_HZ] = fdi._corrupt_rate_hz
+        g[G_CORRUPT_FRACTION] = fdi._corrupt_fraction
+        g[G_HORIZON] = fdi._recent_horizon_s
+        g[G_RECENT_MIN] = _RECENT_MIN
+        self._hold_blocks = fdi._nominal_hold_blocks
+        for ws in self.wheels:
+            # (Every wheel's rate decays with the same window; the kernel keeps one.)
+            assert ws.rate.tau_s == cfg.corrupt_window_s
+        assert fdi._rover_rate.tau_s == cfg.corrupt_window_s
+
+    # -- state in and out ----------------------------------------------------------------
+
+    def load(self) -> None:
+        for w in range(4):
+            self.load_wheel(w)
+        self.load_global()
+
+    def store(self) -> None:
+        for w in range(4):
+            self.store_wheel(w)
+        self.store_global()
+
+    def load_global(self) -> None:
+        fdi = self.fdi
+        g = self.g
+        g[G_T] = math.nan if fdi._t is None else fdi._t
+        rate = fdi._rover_rate
+        g[G_ROVER_RATE_T] = rate.t_s
+        g[G_ROVER_GOOD] = rate.good
+        g[G_ROVER_BAD] = rate.bad
+        life = fdi._rover_corrupt
+        g[G_ROVER_CLOCK] = life.clock_s
+        g[G_ROVER_OK] = 1.0 if (rate.t_s == -math.inf or life.quiet) else 0.0
+
+    def store_global(self) -> None:
+        fdi = self.fdi
+        g = self.g
+        fdi._t = None if math.isnan(g[G_T]) else float(g[G_T])
+        rate = fdi._rover_rate
+        rate.t_s = float(g[G_ROVER_RATE_T])
+        rate.good = float(g[G_ROVER_GOOD])
+        rate.bad = float(g[G_ROVER_BAD])
+        fdi._rover_corrupt.clock_s = float(g[G_ROVER_CLOCK])
+
+    def load_wheel(self, w: int) -> None:
+        ws = self.wheels[w]
+        fw = self.fw[w]
+        iw = self.iw[w]
+        est = ws.estimator
+        t_last = ws.t_last
+        rate = ws.rate
+        iw[I_HAS_T_LAST] = int(t_last is not None)
+        fw[W_T_LAST] = t_last if t_last is not None else math.nan
+        fw[W_RATE_T] = rate.t_s
+        fw[W_GOOD] = rate.good
+        fw[W_BAD] = rate.bad
+        fw[W_LOST_CLOCK] = ws.lost.clock_s
+        fw[W_SHORT_CLOCK] = ws.short.clock_s
+        fw[W_CORRUPT_CLOCK] = ws.corrupt.clock_s
+        iw[I_TICK_OK] = int((t_last is None or ws.lost.quiet)
+                            and (rate.t_s == -math.inf or ws.corrupt.quiet))
+        steady = (t_last is not None and not ws.silent and ws.lost.quiet and ws.short.quiet
+                  and not ws.changed and not ws.tracker.samples
+                  and (ws.nominal_run < self._hold_blocks or ws.assessment is None))
+        iw[I_STEADY] = int(steady)
+        iw[I_FRAMES] = 0
+        iw[I_QUIET] = 0
+        iw[I_DIRTY] = 0
+        iw[I_CHANNEL] = ws.detector.channel
+        iw[I_N] = est._n
+        iw[I_BLOCK_MIN] = est._block_min_samples
+        fw[W_BLOCK_END] = est._block_end_s
+        fw[W_T0] = est._t0
+        fw[W_SI] = est._si
+        fw[W_SW] = est._sw
+        fw[W_SV] = est._sv
+        fw[W_DI] = est._di
+        fw[W_DW] = est._dw
+        fw[W_QI] = est._q_i
+        fw[W_QW] = est._q_w
+        prev_i = est._prev_i
+        iw[I_HAS_PREV] = int(prev_i is not None)
+        fw[W_PREV_I] = prev_i if prev_i is not None else 0.0
+        fw[W_PREV_W] = est._prev_w
+
+    def store_wheel(self, w: int) -> None:
+        iw = self.iw[w]
+        if not iw[I_DIRTY]:
+            return
+        ws = self.wheels[w]
+        fw = self.fw[w].tolist()
+        fdi = self.fdi
+        fdi.bank._cache[ws.detector.channel] = None  # the kernel stepped its state
+        ws.frames += int(iw[I_FRAMES])
+        rate = ws.rate
+        rate.t_s, rate.good, rate.bad = fw[W_RATE_T], fw[W_GOOD], fw[W_BAD]
+        ws.lost.clock_s = fw[W_LOST_CLOCK]
+        ws.short.clock_s = fw[W_SHORT_CLOCK]
+        ws.corrupt.clock_s = fw[W_CORRUPT_CLOCK]
+        if iw[I_QUIET]:
+            ws.t_last = fw[W_T_LAST]
+            ws.values = (fw[W_I], fw[W_W], fw[W_V])
+            est = ws.estimator
+            est._n = int(iw[I_N])
+            est._t0 = fw[W_T0]
+            est._si, est._sw, est._sv = fw[W_SI], fw[W_SW], fw[W_SV]
+            est._di, est._dw = fw[W_DI], fw[W_DW]
+            est._q_i, est._q_w = fw[W_QI], fw[W_QW]
+            est._prev_i = fw[W_PREV_I] if iw[I_HAS_PREV] else None
+            est._prev_w = fw[W_PREV_W]
+            # the quiet judgement's conclusions (RoverFdi._after_detector, its short path)
+            ws.last_nominal = None
+            ws.model = None
+            ws.ratio = None
+            ws.ratio_sigma = None
+            ws.pattern = ws.duty = None
+        iw[I_FRAMES] = 0
+        iw[I_QUIET] = 0
+        iw[I_DIRTY] = 0
+
+    def run(self, e: int, n_ev: int, events: tuple[Any, ...]) -> tuple[int, int, int]:
+        ev_kind, _, ev_slot, ev_t, ev_v = events
+        bank = self.fdi.bank
+        store = self.fdi.recent  # (room reserved by the caller, RecentStore.reserve)
+        stop, why, outcome = _fdi_kernel(e, n_ev, ev_kind, ev_slot, ev_t, ev_v, self.g,
+                                         self.fw, self.iw, bank._params, bank._state,
+                                         bank._hist, store.buf, store.hc)
+        return int(stop), int(why), int(outcome)
