@@ -25,8 +25,11 @@ to ``float()`` itself.
 
 from __future__ import annotations
 
+import datetime
 import re
-from dataclasses import dataclass
+import struct
+import zlib
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -78,6 +81,10 @@ class FrameBatch:
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
+
+    def rows(self, start: int, stop: int) -> FrameBatch:
+        """Frames ``start`` to ``stop - 1`` as a batch of their own."""
+        return FrameBatch(*(getattr(self, f.name)[start:stop] for f in fields(self)))
 
     def payloads(self) -> list[bytes]:
         """Each frame's data as ``bytes``, in order."""
@@ -290,3 +297,179 @@ def _empty() -> FrameBatch:
     i = np.zeros(0, dtype=np.int64)
     return FrameBatch(np.zeros(0), i, b, b, b, b, b, b, b, i, i,
                       np.zeros((0, 0), dtype=np.uint8), np.empty(0, dtype=object))
+
+
+# -- BLF ----------------------------------------------------------------------------------------
+# python-can's BLFReader (can/io/blf.py, 4.x), read by array code where the file is of the
+# plain kind python-can's own writer makes: LOG_CONTAINER objects (stored or zlib) holding
+# CAN_MESSAGE / CAN_MESSAGE2 objects. Anything else python-can yields (error and FD frames),
+# warns about or fails on makes :func:`parse_blf` return None, and the caller reads the file
+# with python-can.
+
+_BLF_FILE_HEADER = struct.Struct("<4sLBBBBBBBBQQLL8H8H")
+_BLF_OBJ_BASE = struct.Struct("<4sHHLL")
+_BLF_CONTAINER = struct.Struct("<H6xL4x")
+_LOG_CONTAINER = 10
+#: object types python-can turns into frames; of these only CAN_MESSAGE(2) are read here
+_BLF_FRAME_TYPES = (1, 86, 73, 100, 101)
+
+
+def blf_start_timestamp(systemtime: tuple[int, ...]) -> float:
+    """python-can's ``systemtime_to_timestamp`` (the file header's start, UTC)."""
+    try:
+        return datetime.datetime(systemtime[0], systemtime[1], systemtime[3], systemtime[4],
+                                 systemtime[5], systemtime[6], systemtime[7] * 1000,
+                                 tzinfo=datetime.timezone.utc).timestamp()
+    except ValueError:
+        return 0
+
+
+def parse_blf(raw: bytes) -> FrameBatch | None:
+    """The frames of a whole ``.blf`` file's bytes as python-can reads them, or ``None`` where
+    the file holds anything but what is read here (see above)."""
+    if len(raw) < _BLF_FILE_HEADER.size:
+        return None
+    header = _BLF_FILE_HEADER.unpack_from(raw)
+    if header[0] != b"LOGG":
+        return None
+    start = blf_start_timestamp(header[14:22])
+    pos = header[1]
+    parts: list[bytes] = []
+    size = len(raw)
+    while pos < size:
+        if pos + _BLF_OBJ_BASE.size > size:
+            return None
+        signature, _, _, obj_size, obj_type = _BLF_OBJ_BASE.unpack_from(raw, pos)
+        if signature != b"LOBJ" or obj_size < _BLF_OBJ_BASE.size:
+            return None
+        body = raw[pos + _BLF_OBJ_BASE.size:pos + obj_size]
+        if len(body) < obj_size - _BLF_OBJ_BASE.size:
+            return None
+        pos += obj_size + obj_size % 4
+        if obj_type != _LOG_CONTAINER:
+            continue
+        if len(body) < _BLF_CONTAINER.size:
+            return None
+        method, _ = _BLF_CONTAINER.unpack_from(body)
+        if method == 0:
+            parts.append(body[_BLF_CONTAINER.size:])
+        elif method == 2:
+            try:
+                parts.append(zlib.decompressobj().decompress(body[_BLF_CONTAINER.size:]))
+            except zlib.error:
+                return None
+        else:
+            return None
+    data = np.frombuffer(b"".join(parts), dtype=np.uint8)
+    n_max = data.shape[0] // 48 + 1
+    stamp = np.zeros(n_max, dtype=np.uint64)
+    tens = np.zeros(n_max, dtype=np.bool_)
+    cols = np.zeros((n_max, 4), dtype=np.int64)  # channel, flags, dlc, can id
+    payload = np.zeros((n_max, 8), dtype=np.uint8)
+    n = int(_walk_blf(data, stamp, tens, cols, payload))
+    if n < 0:
+        return None
+    stamp, tens, cols, payload = stamp[:n], tens[:n], cols[:n], payload[:n]
+    if n and int(stamp.max()) >= _EXACT_MAX:
+        return None  # (float(Decimal(ts) * factor) is ts / 10**k only below 2**53)
+    t_s = stamp.astype(np.float64) / np.where(tens, 1e5, 1e9) + start
+    can_id = cols[:, 3]
+    flags = cols[:, 1]
+    dlc = cols[:, 2]
+    remote = (flags & 0x80) != 0
+    # data[:dlc]; a remote frame's Message has none
+    length = np.where(remote, 0, np.minimum(dlc, 8))
+    payload = payload * (np.arange(8) < length[:, None])
+    channel = np.empty(n, dtype=object)
+    channel[:] = (cols[:, 0] - 1).tolist()
+    false = np.zeros(n, dtype=bool)
+    return FrameBatch(
+        t_s=t_s, arbitration_id=can_id & 0x1FFFFFFF, is_extended_id=(can_id & 0x80000000) != 0,
+        is_remote_frame=remote, is_error_frame=false, is_fd=false.copy(),
+        is_rx=(flags & 0x1) == 0, bitrate_switch=false.copy(),
+        error_state_indicator=false.copy(), dlc=dlc, length=length,
+        data=payload.astype(np.uint8), channel=channel)
+
+
+def _walk_blf_py(data, stamp, tens, fields, payload):  # type: ignore[no-untyped-def]
+    """Walk the containers' objects as python-can's ``_parse_data`` does, over all of them at
+    once (python-can carries an object cut by a container's end over into the next, and
+    drops what is left at the end of the file); return the frames read, or -1 where python-can
+    would yield, warn or fail on something not read here."""
+    n = data.shape[0]
+    pos = 0
+    k = 0
+    while True:
+        # find the next object within 8 bytes (python-can's data.index(b"LOBJ", pos, pos + 8))
+        found = -1
+        end = min(pos + 8, n)
+        for q in range(pos, end - 3):
+            if data[q] == 76 and data[q + 1] == 79 and data[q + 2] == 66 and data[q + 3] == 74:
+                found = q
+                break
+        if found < 0:
+            if pos + 8 > n:
+                return k  # the rest is a tail no container completes
+            return -1  # python-can raises BLFParseError
+        pos = found
+        if pos + 16 > n:
+            return k
+        header_version = np.int64(data[pos + 6]) | (np.int64(data[pos + 7]) << 8)
+        obj_size = (np.int64(data[pos + 8]) | (np.int64(data[pos + 9]) << 8)
+                    | (np.int64(data[pos + 10]) << 16) | (np.int64(data[pos + 11]) << 24))
+        obj_type = (np.int64(data[pos + 12]) | (np.int64(data[pos + 13]) << 8)
+                    | (np.int64(data[pos + 14]) << 16) | (np.int64(data[pos + 15]) << 24))
+        next_pos = pos + obj_size
+        if next_pos > n:
+            return k
+        if header_version == 1:
+            head = 16
+        elif header_version == 2:
+            head = 24
+        else:
+            return -1  # python-can warns and skips it
+        frame = obj_type == 1 or obj_type == 86
+        if not frame:
+            for other in (73, 100, 101):
+                if obj_type == other:
+                    return -1
+            pos = next_pos
+            if obj_size < 16:
+                return -1
+            continue
+        body = pos + 16 + head
+        if body + 16 > next_pos:
+            return -1  # a frame object too short for its fields
+        h = pos + 16
+        flags = (np.int64(data[h]) | (np.int64(data[h + 1]) << 8)
+                 | (np.int64(data[h + 2]) << 16) | (np.int64(data[h + 3]) << 24))
+        ts_at = h + 8
+        ts = np.uint64(0)
+        for b in range(8):
+            ts |= np.uint64(data[ts_at + b]) << np.uint64(8 * b)
+        stamp[k] = ts
+        tens[k] = flags == 1
+        fields[k, 0] = np.int64(data[body]) | (np.int64(data[body + 1]) << 8)
+        fields[k, 1] = data[body + 2]
+        fields[k, 2] = data[body + 3]
+        fields[k, 3] = (np.int64(data[body + 4]) | (np.int64(data[body + 5]) << 8)
+                        | (np.int64(data[body + 6]) << 16) | (np.int64(data[body + 7]) << 24))
+        for b in range(8):
+            payload[k, b] = data[body + 8 + b]
+        k += 1
+        pos = next_pos
+
+
+def _njit_walk():  # type: ignore[no-untyped-def]
+    from ground_station.detector_bank import _njit
+
+    return _njit(_walk_blf_py)
+
+
+_walk_cache: list[Any] = []
+
+
+def _walk_blf(data, stamp, tens, fields, payload):  # type: ignore[no-untyped-def]
+    if not _walk_cache:
+        _walk_cache.append(_njit_walk())
+    return _walk_cache[0](data, stamp, tens, fields, payload)

@@ -56,7 +56,7 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any, BinaryIO, Generic, TypeVar, cast
 
 from ground_station.errors import GroundStationError
-from ground_station.fastlog import FrameBatch, parse_canutils
+from ground_station.fastlog import FrameBatch, parse_blf, parse_canutils
 
 if TYPE_CHECKING:
     import can
@@ -321,6 +321,12 @@ class RecordedLog:
         same damage report. Every other format is python-can's frames, batched.
         """
         start = (0, 0)
+        if self.suffix == ".blf" and self.path.stat().st_size > 0:
+            fast_blf = self._fast_blf()
+            if fast_blf is not None:
+                for k in range(0, len(fast_blf), rows):
+                    yield fast_blf.rows(k, k + rows)
+                return
         if self.suffix == ".log" and self.path.stat().st_size > 0:
             fast = self._fast_log(rows)
             try:
@@ -341,6 +347,28 @@ class RecordedLog:
                 pending = []
         if pending:
             yield FrameBatch.from_messages(pending)
+
+    def _fast_blf(self) -> FrameBatch | None:
+        """A ``.blf`` of the plain kind read by array code, with the report :meth:`_blf`
+        gives; ``None`` (nothing reported) where python-can must read it."""
+        with self._open_binary() as fh:
+            structure = _blf_structure(fh, None if self.compressed else
+                                       os.fstat(fh.fileno()).st_size)
+        if structure.error is not None or structure.header is None:
+            return None
+        try:
+            with self._open_binary() as fh:
+                raw = fh.read()
+        except (OSError, EOFError, zlib.error):
+            return None
+        batch = parse_blf(raw)
+        if batch is None:
+            return None
+        report = self.report
+        report.frames += len(batch)
+        report.remote_frames += int(batch.is_remote_frame.sum())
+        self._blf_checks(structure)
+        return batch
 
     def _fast_log(self, rows: int) -> Generator[FrameBatch | tuple[int, int], None, None]:
         """``.log`` chunks parsed by array code; ends with ``(byte, line)`` where the rest must
@@ -485,6 +513,10 @@ class RecordedLog:
             except Exception as exc:  # BLFParseError, zlib.error, struct.error ...
                 self.report.damaged(self._position(), _brief(exc))
                 return
+        self._blf_checks(structure)
+
+    def _blf_checks(self, structure: _BlfStructure) -> None:
+        """What the file's structure says once its frames are read (the header's counts)."""
         header = structure.header
         if header is None:
             return

@@ -12,7 +12,9 @@ chunks so the hand-over falls mid-file; the damage report is the one iteration g
 from __future__ import annotations
 
 import random
+import struct
 from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
@@ -20,7 +22,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ground_station.fastlog import FrameBatch, parse_canutils
+from ground_station.fastlog import FrameBatch, parse_blf, parse_canutils
 from ground_station.logread import RecordedLog
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "foreign_logs"
@@ -173,3 +175,82 @@ def test_any_six_decimal_timestamp_is_read_as_float_reads_it(stamps: list[object
     assert batch is not None
     assert batch.t_s.tolist() == [float(f"{s:f}") for s in stamps]
     assert np.all(batch.arbitration_id == 0x201)
+
+
+# --- .blf ------------------------------------------------------------------------------------
+
+def _blf_helpers() -> Any:
+    import importlib
+
+    return importlib.import_module("tests.ground_station.test_replay_corpus")
+
+
+def same_as_iterating(path: Path) -> tuple[bool, RecordedLog]:
+    iterated = RecordedLog(path)
+    expected = [key(m) for m in iterated]
+    log = RecordedLog(path)
+    got = batch_keys(list(log.batches(97)))
+    assert got == expected
+    assert log.report == iterated.report
+    return bool(expected), log
+
+
+def frame_objects(rng: random.Random, n: int) -> list[bytes]:
+    h = _blf_helpers()
+    out = []
+    t_ns = rng.randrange(10 ** 9)
+    for _ in range(n):
+        t_ns += rng.randrange(1, 10 ** 7)
+        dlc = rng.choice([0, 3, 8, 8, 8, 12])  # a DLC past 8 keeps 8 bytes
+        ident = rng.randrange(0x800) if rng.random() < 0.8 else 0x80000000 | rng.randrange(
+            1 << 29)
+        body = h.CAN_MSG.pack(rng.randrange(1, 4), rng.choice([0, 0, 0x01, 0x80]), dlc, ident,
+                              bytes(rng.randrange(256) for _ in range(8)))
+        kind = rng.random()
+        if kind < 0.1:
+            out.append(h.blf_object(65, struct.pack("<LLL4x", 0, 0, 5) + b"hello", t_ns))
+        obj_type = 86 if kind > 0.8 else 1
+        out.append(h.blf_object(obj_type, body + (bytes(8) if obj_type == 86 else b""), t_ns,
+                                version=rng.choice([1, 2])))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_plain_blf_files_are_read_by_array_code_as_python_can_reads_them(
+        tmp_path: Path, seed: int) -> None:
+    h = _blf_helpers()
+    rng = random.Random(seed)
+    raw = h.build_blf(frame_objects(rng, 1500), compress=seed % 2 == 0,
+                      container_bytes=rng.choice([300, 700, 1 << 17]))
+    assert parse_blf(raw) is not None  # all of it by array code
+    path = tmp_path / "plain.blf"
+    path.write_bytes(raw)
+    some, log = same_as_iterating(path)
+    assert some and log.report.damage.total == 0
+    assert batch_keys(list(RecordedLog(path).batches())) == python_can_reads(path)
+
+
+def test_a_blf_written_by_python_can_is_read_by_array_code(tmp_path: Path) -> None:
+    path = tmp_path / "pycan.blf"
+    writer = can.Logger(str(path))
+    for i in range(5000):
+        writer.on_message_received(can.Message(
+            timestamp=1.8e9 + 0.00137 * i, arbitration_id=0x200 + i % 7, data=bytes([i % 256]) * 8,
+            is_extended_id=False, is_rx=i % 3 != 0))
+    writer.stop()
+    assert parse_blf(path.read_bytes()) is not None
+    assert same_as_iterating(path)[0]
+    assert batch_keys(list(RecordedLog(path).batches())) == python_can_reads(path)
+
+
+def test_blf_files_with_other_frames_or_damage_are_read_by_python_can(tmp_path: Path) -> None:
+    h = _blf_helpers()
+    raw = h.build_blf(h.blf_objects())  # error and FD frames among them
+    assert parse_blf(raw) is None
+    for name, data in (("other.blf", raw),
+                       ("cut.blf", h.build_blf(frame_objects(random.Random(1), 300))[:-700]),
+                       ("unfinished.blf", h.build_blf(frame_objects(random.Random(2), 300),
+                                                      finalised=False))):
+        path = tmp_path / name
+        path.write_bytes(data)
+        same_as_iterating(path)
