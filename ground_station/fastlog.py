@@ -89,6 +89,8 @@ class FrameBatch:
     def payloads(self) -> list[bytes]:
         """Each frame's data as ``bytes``, in order."""
         n, width = self.data.shape
+        if not width:
+            return [b""] * n
         raw = self.data.tobytes()
         if n and bool((self.length == width).all()):
             return [raw[i:i + width] for i in range(0, n * width, width)]
@@ -150,7 +152,9 @@ def parse_canutils(buf: bytes) -> FrameBatch | None:
     a = np.frombuffer(buf, dtype=np.uint8)
     if not a.size:
         return _empty()
-    if a[-1] != _NL or bool((a >= 128).any()) or bool((a == _CR).any()):
+    # (Control characters, CR among them, go to python-can: str.split() takes \x1c-\x1f for
+    # whitespace, a bytes pattern does not.)
+    if a[-1] != _NL or bool((a >= 128).any()) or bool(((a < 32) & (a != _NL)).any()):
         return None
     ends = np.flatnonzero(a == _NL)
     starts = np.empty_like(ends)
@@ -334,6 +338,8 @@ def parse_blf(raw: bytes) -> FrameBatch | None:
         return None
     start = blf_start_timestamp(header[14:22])
     pos = header[1]
+    if pos < _BLF_FILE_HEADER.size:
+        return None  # python-can reads a negative rest of the header: to the end of the file
     parts: list[bytes] = []
     size = len(raw)
     while pos < size:

@@ -21,7 +21,14 @@ the one definition of what a frame is; the kernel is their steady-state path, an
 and state as the same frames one by one, on logs with every kind of anomaly.
 
 The released samples go to :class:`~ground_station.fdi.RoverFdi` in frame order, as the
-per-frame path gives them.
+per-frame path gives them, after the kernel has judged its stretch of rows. So where the
+detector's arithmetic fails on one of them (only with settings far outside the intended
+ranges: WheelDetector then raises, and so does ``on_batch``), the checker and stream judge
+have already judged the rest of that stretch.
+
+With the motor rate known from EmulatorStatus frames, the kernel does not go on learning an
+identifier's period from its counter steps (``StreamMonitor._learn_period``): the stream judge
+never reads a learnt period once the rate is known, and the rate is never forgotten.
 """
 
 from __future__ import annotations
@@ -36,9 +43,11 @@ from ground_station import detector_bank as _db
 from ground_station.detector_bank import _njit
 from protocols.crc import _REGISTER_AFTER_ID, CRC8_TABLE, CRC8_XOR_OUT
 from protocols.telemetry import (
+    COUNTER_MODULUS,
     CURRENT_A_PER_BIT,
     MOTOR_TELEMETRY_IDS,
     MOTOR_THERMAL_IDS,
+    RESERVED_MASK_BYTE6,
     SPEED_RAD_S_PER_BIT,
     TEMPERATURE_C_PER_BIT,
     THERMAL_CYCLE_S,
@@ -86,7 +95,9 @@ G_CURRENT_BIT = 16
 G_SPEED_BIT = 17
 G_VOLTAGE_BIT = 18
 G_TEMPERATURE_BIT = 19
-N_G = 20
+G_RESERVED_MASK = 20
+G_MODULUS = 21
+N_G = 22
 
 # per-slot float state (``tf[slot, X]``)
 TF_LAST_T = 0
@@ -133,12 +144,14 @@ def _steady_kernel(start, t, ident, simple, data, g, tf, ti, last_anomaly_t, slo
         reg = crc_after_id[ident_i]
         for b in range(7):
             reg = crc_table[reg ^ data[i, b]]
-        if data[i, 7] != (reg ^ np.int64(g[G_CRC_XOR])) or (data[i, 6] & 0xF0) != 0:
+        if (data[i, 7] != (reg ^ np.int64(g[G_CRC_XOR]))
+                or (data[i, 6] & np.int64(g[G_RESERVED_MASK])) != 0):
             return i, n_ev
         if thermal and (data[i, 2] | data[i, 3] | data[i, 4] | data[i, 5]) != 0:
             return i, n_ev
-        counter = data[i, 6] & 0x0F
-        if (counter - ti[j, TI_LAST]) % 16 != 1:
+        modulus = np.int64(g[G_MODULUS])
+        counter = data[i, 6] % modulus
+        if (counter - ti[j, TI_LAST]) % modulus != 1:
             return i, n_ev
         # stream: the counter against the clock
         period = tf[j, TF_PERIOD]
@@ -265,6 +278,11 @@ class BatchFrontEnd:
         g[G_SPEED_BIT] = SPEED_RAD_S_PER_BIT
         g[G_VOLTAGE_BIT] = VOLTAGE_V_PER_BIT
         g[G_TEMPERATURE_BIT] = TEMPERATURE_C_PER_BIT
+        g[G_RESERVED_MASK] = RESERVED_MASK_BYTE6
+        g[G_MODULUS] = COUNTER_MODULUS
+        # (The counter is the low nibble of byte 6: the modulus is 16, and a byte modulo 16
+        # is its low nibble.)
+        assert COUNTER_MODULUS == 16 and RESERVED_MASK_BYTE6 == 0xF0
         self._events: tuple[Any, ...] | None = None
 
     # -- state in and out ----------------------------------------------------------------

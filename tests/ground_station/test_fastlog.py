@@ -254,3 +254,32 @@ def test_blf_files_with_other_frames_or_damage_are_read_by_python_can(tmp_path: 
         path = tmp_path / name
         path.write_bytes(data)
         same_as_iterating(path)
+
+
+def test_control_characters_python_can_splits_on_go_to_python_can(tmp_path: Path) -> None:
+    # str.split() takes \x1c-\x1f for whitespace; a bytes pattern's \s does not
+    good = "(1.000000) can0 201#0011223344556677 T\n"
+    for odd in ("(1.000010) ca\x1fn0 201#0011223344556677 T\n",
+                "(1.000010) \x1ecan0 201#0011223344556677 T\n",
+                "(1.000010) can0 201#0011223344556677 T\x0c\n"):
+        assert parse_canutils((good + odd).encode()) is None
+        path = tmp_path / "odd.log"
+        path.write_bytes((good + odd + good).encode())
+        same_as_iterating(path)
+
+
+def test_a_batch_of_frames_without_data_gives_its_empty_payloads() -> None:
+    batch = parse_canutils(b"(1.0) can0 201#\n(1.5) can0 7FF# T\n")
+    assert batch is not None and batch.data.shape == (2, 0)
+    assert batch.payloads() == [b"", b""]
+    assert batch.rows(1, 2).payloads() == [b""]
+
+
+def test_a_blf_header_shorter_than_its_fields_goes_to_python_can(tmp_path: Path) -> None:
+    h = _blf_helpers()
+    raw = bytearray(h.build_blf(frame_objects(random.Random(3), 50)))
+    struct.pack_into("<L", raw, 4, 40)  # header size 40: python-can reads the rest as header
+    assert parse_blf(bytes(raw)) is None
+    path = tmp_path / "short_header.blf"
+    path.write_bytes(bytes(raw))
+    same_as_iterating(path)

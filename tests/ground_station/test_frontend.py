@@ -233,3 +233,15 @@ def test_the_recent_samples_behave_as_a_deque(ops: list[tuple[int, str, float]],
         if op == "iter" and r == 0:
             store.reserve(int(abs(x)) % 20)  # growing keeps every row's order
         assert len(row) == len(ref) and list(row) == list(ref)
+
+
+def test_observers_see_a_batch_of_empty_frames_as_frame_by_frame() -> None:
+    frames: list[Frame] = [(1.0, 0x201, b"", {}), (1.1, 0x7FF, b"", {}),
+                           (1.2, 0x201, b"", {"remote": True})]
+    seen: list[list[Any]] = [[], []]
+    p = MonitorPipeline("rover1", observers=[seen[0].append])
+    for t, ident, data, flags in frames:
+        p.on_frame(t, ident, data, is_remote_frame=flags.get("remote", False))
+    q = MonitorPipeline("rover1", observers=[seen[1].append])
+    q.on_batch(batch_of(frames))
+    assert seen[0] == seen[1] and p.summary_rows() == q.summary_rows()
