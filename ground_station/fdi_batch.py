@@ -121,6 +121,8 @@ class FdiBatch:
         g[G_HORIZON] = fdi._recent_horizon_s
         g[G_RECENT_MIN] = _RECENT_MIN
         self._hold_blocks = fdi._nominal_hold_blocks
+        self._row_f = [0.0] * N_FDI_W
+        self._row_i = [0] * N_FDI_I
         for ws in self.wheels:
             # (Every wheel's rate decays with the same window; the kernel keeps one.)
             assert ws.rate.tau_s == cfg.corrupt_window_s
@@ -162,28 +164,28 @@ class FdiBatch:
 
     def load_wheel(self, w: int) -> None:
         ws = self.wheels[w]
-        fw = self.fw[w]
-        iw = self.iw[w]
+        # (The rows built as lists and written at once: a numpy element written alone costs
+        # about as much as the whole row.)
+        fw = self._row_f
+        iw = self._row_i
         est = ws.estimator
         t_last = ws.t_last
         rate = ws.rate
+        lost, short, corrupt = ws.lost, ws.short, ws.corrupt
         iw[I_HAS_T_LAST] = int(t_last is not None)
         fw[W_T_LAST] = t_last if t_last is not None else math.nan
         fw[W_RATE_T] = rate.t_s
         fw[W_GOOD] = rate.good
         fw[W_BAD] = rate.bad
-        fw[W_LOST_CLOCK] = ws.lost.clock_s
-        fw[W_SHORT_CLOCK] = ws.short.clock_s
-        fw[W_CORRUPT_CLOCK] = ws.corrupt.clock_s
-        iw[I_TICK_OK] = int((t_last is None or ws.lost.quiet)
-                            and (rate.t_s == -math.inf or ws.corrupt.quiet))
-        steady = (t_last is not None and not ws.silent and ws.lost.quiet and ws.short.quiet
-                  and not ws.changed and not ws.tracker.samples
-                  and (ws.nominal_run < self._hold_blocks or ws.assessment is None))
-        iw[I_STEADY] = int(steady)
-        iw[I_FRAMES] = 0
-        iw[I_QUIET] = 0
-        iw[I_DIRTY] = 0
+        fw[W_LOST_CLOCK] = lost.clock_s
+        fw[W_SHORT_CLOCK] = short.clock_s
+        fw[W_CORRUPT_CLOCK] = corrupt.clock_s
+        iw[I_TICK_OK] = int((t_last is None or lost.quiet)
+                            and (rate.t_s == -math.inf or corrupt.quiet))
+        iw[I_STEADY] = int(t_last is not None and not ws.silent and lost.quiet and short.quiet
+                           and not ws.changed and not ws.tracker.samples
+                           and (ws.nominal_run < self._hold_blocks or ws.assessment is None))
+        iw[I_FRAMES] = iw[I_QUIET] = iw[I_DIRTY] = 0
         iw[I_CHANNEL] = ws.detector.channel
         iw[I_N] = est._n
         iw[I_BLOCK_MIN] = est._block_min_samples
@@ -200,16 +202,19 @@ class FdiBatch:
         iw[I_HAS_PREV] = int(prev_i is not None)
         fw[W_PREV_I] = prev_i if prev_i is not None else 0.0
         fw[W_PREV_W] = est._prev_w
+        self.fw[w] = fw
+        self.iw[w] = iw
 
     def store_wheel(self, w: int) -> None:
-        iw = self.iw[w]
-        if not iw[I_DIRTY]:
+        iw_row = self.iw[w]
+        if not iw_row[I_DIRTY]:
             return
+        iw = iw_row.tolist()
         ws = self.wheels[w]
         fw = self.fw[w].tolist()
         fdi = self.fdi
         fdi.bank._cache[ws.detector.channel] = None  # the kernel stepped its state
-        ws.frames += int(iw[I_FRAMES])
+        ws.frames += iw[I_FRAMES]
         rate = ws.rate
         rate.t_s, rate.good, rate.bad = fw[W_RATE_T], fw[W_GOOD], fw[W_BAD]
         ws.lost.clock_s = fw[W_LOST_CLOCK]
@@ -219,7 +224,7 @@ class FdiBatch:
             ws.t_last = fw[W_T_LAST]
             ws.values = (fw[W_I], fw[W_W], fw[W_V])
             est = ws.estimator
-            est._n = int(iw[I_N])
+            est._n = iw[I_N]
             est._t0 = fw[W_T0]
             est._si, est._sw, est._sv = fw[W_SI], fw[W_SW], fw[W_SV]
             est._di, est._dw = fw[W_DI], fw[W_DW]
@@ -232,9 +237,7 @@ class FdiBatch:
             ws.ratio = None
             ws.ratio_sigma = None
             ws.pattern = ws.duty = None
-        iw[I_FRAMES] = 0
-        iw[I_QUIET] = 0
-        iw[I_DIRTY] = 0
+        iw_row[I_FRAMES] = iw_row[I_QUIET] = iw_row[I_DIRTY] = 0
 
     def run(self, e: int, n_ev: int, events: tuple[Any, ...]) -> tuple[int, int, int]:
         ev_kind, _, ev_slot, ev_t, ev_v = events

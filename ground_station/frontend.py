@@ -284,6 +284,8 @@ class BatchFrontEnd:
         # is its low nibble.)
         assert COUNTER_MODULUS == 16 and RESERVED_MASK_BYTE6 == 0xF0
         self._events: tuple[Any, ...] | None = None
+        self._rows_f: list[list[float]] = [[0.0] * N_TF for _ in range(N_SLOTS)]
+        self._rows_i: list[list[int]] = [[0] * N_TI for _ in range(N_SLOTS)]
 
     # -- state in and out ----------------------------------------------------------------
 
@@ -312,52 +314,62 @@ class BatchFrontEnd:
 
         rate_known = streams._rate_hz is not None
         cfg = streams.config
-        tf, ti = self.tf, self.ti
-        for w in range(4):
-            ws = streams._wheels[w + 1]
-            self.last_anomaly_t[w] = ws.last_anomaly_t
-            quiet = (not ws.alarmed and not ws.anomalies
-                     and fdi._conflict[w + 1].phase is _IDLE and not fdi._wheels[w + 1].held)
-            ti[w, TI_WHEEL_OK] = ti[w + 4, TI_WHEEL_OK] = int(quiet)
+        wheel_ok = []
+        anomaly_t = []
+        for w in range(1, 5):
+            ws = streams._wheels[w]
+            anomaly_t.append(ws.last_anomaly_t)
+            wheel_ok.append(int(not ws.alarmed and not ws.anomalies
+                                and fdi._conflict[w].phase is _IDLE and not fdi._wheels[w].held))
+        self.last_anomaly_t[:] = anomaly_t
+        # (Each slot's rows built as lists and written at once: a numpy element written
+        # alone costs about as much as the whole row.)
+        rows_f = self._rows_f
+        rows_i = self._rows_i
         for j, ident in enumerate(SLOT_IDS):
             track = streams._tracks[ident]
             cs = checker_streams[ident]
             thermal = j >= 4
+            row_i = rows_i[j]
+            row_i[TI_WHEEL_OK] = wheel_ok[j % 4]
+            last = cs.last
+            ready = (last is not None and cs.candidate is None and cs.run == 0
+                     and track.last_counter == last and track.tokens is not None
+                     and track.first_t is not None and not track.missing
+                     and (thermal or rate_known or track.learnt_period_s is not None))
+            if not ready:
+                row_i[TI_READY] = 0
+                continue
             if thermal:
                 period = THERMAL_CYCLE_S * streams._time_scale
             elif streams._rate_hz is None and track.learnt_period_s is not None:
                 period = track.learnt_period_s
             else:
                 period = streams._motor_period_s
-            ready = (cs.last is not None and cs.candidate is None and cs.run == 0
-                     and track.last_counter == cs.last and track.tokens is not None
-                     and track.first_t is not None and not track.missing
-                     and (thermal or rate_known or track.learnt_period_s is not None))
-            ti[j, TI_READY] = int(ready)
-            if not ready:
-                continue
             pending = track.pending
-            ti[j, TI_LAST] = cs.last if cs.last is not None else -1
-            ti[j, TI_RECEIVED] = 0
-            ti[j, TI_OK] = 0
-            ti[j, TI_PENDING] = int(pending is not None)
-            ti[j, TI_PEND_FRAME] = -1
-            ti[j, TI_LAST_FRAME] = -1
-            tf[j, TF_LAST_T] = track.last_t
-            tf[j, TF_TOKENS] = track.tokens
-            tf[j, TF_TOKENS_T] = track.tokens_t
-            tf[j, TF_EXPECTED] = track.expected
-            tf[j, TF_PERIOD] = period
-            tf[j, TF_CAP] = cfg.burst_s / period + cfg.burst_slack
+            row_i[TI_READY] = 1
+            row_i[TI_LAST] = cast(int, last)
+            row_i[TI_RECEIVED] = row_i[TI_OK] = 0
+            row_i[TI_PENDING] = int(pending is not None)
+            row_i[TI_PEND_FRAME] = row_i[TI_LAST_FRAME] = -1
+            row_f = rows_f[j]
+            row_f[TF_LAST_T] = track.last_t
+            row_f[TF_TOKENS] = cast(float, track.tokens)
+            row_f[TF_TOKENS_T] = track.tokens_t
+            row_f[TF_EXPECTED] = track.expected
+            row_f[TF_PERIOD] = period
+            row_f[TF_CAP] = cfg.burst_s / period + cfg.burst_slack
             if pending is not None:
-                tf[j, TF_PEND_T] = track.pending_t
+                row_f[TF_PEND_T] = track.pending_t
                 if isinstance(pending, ThermalSample):
-                    tf[j, TF_PEND_0] = pending.temperature_c
-                    tf[j, TF_PEND_1] = tf[j, TF_PEND_2] = 0.0
+                    row_f[TF_PEND_0] = pending.temperature_c
+                    row_f[TF_PEND_1] = row_f[TF_PEND_2] = 0.0
                 else:
-                    tf[j, TF_PEND_0] = pending.current_a
-                    tf[j, TF_PEND_1] = pending.speed_rad_s
-                    tf[j, TF_PEND_2] = pending.voltage_v
+                    row_f[TF_PEND_0] = pending.current_a
+                    row_f[TF_PEND_1] = pending.speed_rad_s
+                    row_f[TF_PEND_2] = pending.voltage_v
+        self.tf[:] = rows_f
+        self.ti[:] = rows_i
 
     def load_pipeline(self) -> None:
         p = self.p
@@ -368,37 +380,39 @@ class BatchFrontEnd:
 
     def store_tracks(self, data: npt.NDArray[np.uint8], ok_position: int) -> None:
         p = self.p
+        ti = self.ti
+        moved = np.flatnonzero((ti[:, TI_READY] != 0) & (ti[:, TI_OK] != 0)).tolist()
+        if not moved:
+            return
         streams = p.streams
         checker_streams = p.checker._streams
-        tf, ti = self.tf, self.ti
         verdicts = p.counts.verdicts
-        for j, ident in enumerate(SLOT_IDS):
-            if not ti[j, TI_READY]:
-                continue
-            ok = int(ti[j, TI_OK])
-            if not ok:
-                continue
+        rows_f = self.tf.tolist()
+        rows_i = ti.tolist()
+        for j in moved:
+            ident = SLOT_IDS[j]
+            row_f, row_i = rows_f[j], rows_i[j]
+            ok = row_i[TI_OK]
             cs = checker_streams[ident]
             track = streams._tracks[ident]
-            cs.last = int(ti[j, TI_LAST])
+            cs.last = track.last_counter = row_i[TI_LAST]
             cs.counts[ok_position] += ok
             verdicts[(j % 4) + 1]["ok"] += ok
-            track.last_counter = int(ti[j, TI_LAST])
-            track.last_t = float(tf[j, TF_LAST_T])
-            track.tokens = float(tf[j, TF_TOKENS])
-            track.tokens_t = float(tf[j, TF_TOKENS_T])
-            track.expected = float(tf[j, TF_EXPECTED])
-            track.received += int(ti[j, TI_RECEIVED])
-            track.last_frame = data[int(ti[j, TI_LAST_FRAME]), :8].tobytes()
-            row = int(ti[j, TI_PEND_FRAME])
+            track.last_t = row_f[TF_LAST_T]
+            track.tokens = row_f[TF_TOKENS]
+            track.tokens_t = row_f[TF_TOKENS_T]
+            track.expected = row_f[TF_EXPECTED]
+            track.received += row_i[TI_RECEIVED]
+            track.last_frame = data[row_i[TI_LAST_FRAME], :8].tobytes()
+            row = row_i[TI_PEND_FRAME]
             if row >= 0:
                 track.pending = cast("MotorSample | ThermalSample",
                                      cs.decode(data[row, :8].tobytes()))
-                track.pending_t = float(tf[j, TF_PEND_T])
-            ti[j, TI_OK] = 0
-            ti[j, TI_RECEIVED] = 0
-            ti[j, TI_PEND_FRAME] = -1
-            ti[j, TI_LAST_FRAME] = -1
+                track.pending_t = row_f[TF_PEND_T]
+        ti[moved, TI_OK] = 0
+        ti[moved, TI_RECEIVED] = 0
+        ti[moved, TI_PEND_FRAME] = -1
+        ti[moved, TI_LAST_FRAME] = -1
 
     def store_pipeline(self) -> None:
         p = self.p

@@ -59,8 +59,14 @@ _OK_POSITION = list(Verdict).index(Verdict.OK)
 _SLOT_IDS = frozenset(MOTOR_TELEMETRY_IDS) | frozenset(MOTOR_THERMAL_IDS)
 
 
+#: below this many frames a batch's times are formatted one by one (np.unique costs more)
+_SMALL_BATCH = 64
+
+
 def canonical_times(t_s: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """:func:`canonical_time_s` of every element (the distinct values formatted once)."""
+    if t_s.shape[0] <= _SMALL_BATCH:
+        return np.array([canonical_time_s(v) for v in t_s.tolist()], dtype=np.float64)
     values, where = np.unique(t_s, return_inverse=True)
     canonical = np.array([float(f"{v:f}") for v in values.tolist()], dtype=np.float64)
     out = canonical[where.reshape(-1)]

@@ -128,3 +128,47 @@ def test_sysids(rover: str, taken: set[int], base: int, expected: int) -> None:
 def test_sysids_run_out() -> None:
     with pytest.raises(ValueError):
         assign_sysid("x", set(range(1, 251)))
+
+
+def test_a_round_of_batches_gives_each_rover_what_one_batch_at_a_time_gives() -> None:
+    import random
+
+    from protocols.alerts import to_json
+
+    fleet = FleetEmulatorCore(rover_ids(3), resolve_mission("patrol"), seed=4)
+    fleet.core("rover3").inject(2, "A", 0.3)  # a short from the start, judged in Python
+    ups = [Uplink() for _ in range(3)]
+    payloads: list[tuple[str, bytes, float]] = []
+    while fleet.t_s < 6.0 - 1e-9:
+        pairs = fleet.advance_to(fleet.t_s + 0.02)
+        per: dict[int, list[Frame]] = {}
+        for k, f in pairs:
+            per.setdefault(k, []).append(Frame(round((T0_S + f.t_s) * 1e6), f.arbitration_id,
+                                               f.data))
+        for k, frames in sorted(per.items()):
+            payloads.append((fleet.ids[k], encode_batch(ups[k].seal(frames)),
+                             T0_S + fleet.t_s))
+    payloads.insert(40, ("rover2", b"\x07garbage", payloads[40][2]))
+    one, rounds = FleetCore(), FleetCore()
+    by_one: dict[str, list[str]] = {}
+    for rover, payload, now in payloads:
+        for r in one.on_payload(rover, payload, now)[0]:
+            by_one.setdefault(r.rover, []).append(to_json(r))
+    rng = random.Random(0)
+    by_round: dict[str, list[str]] = {}
+    k = 0
+    while k < len(payloads):
+        size = rng.choice([1, 3, 12, 50])
+        part = payloads[k:k + size]
+        records, _ = rounds.on_payloads([(r, p) for r, p, _ in part], part[-1][2])
+        for r in records:
+            by_round.setdefault(r.rover, []).append(to_json(r))
+        k += size
+    assert by_round == by_one and any(by_one.values())
+    assert rounds.counts == one.counts
+    for rover_id, rover in one.rovers.items():
+        other = rounds.rovers[rover_id]
+        assert other.pipeline.fdi.snapshot() == rover.pipeline.fdi.snapshot()
+        assert other.pipeline.summary_rows() == rover.pipeline.summary_rows()
+        assert (other.bad_batches, other.last_frame_t_s, other.first_frame_t_s) == (
+            rover.bad_batches, rover.last_frame_t_s, rover.first_frame_t_s)
