@@ -241,7 +241,6 @@ class FleetMonitor:
     def poll_batches(self, now_s: float) -> int:
         """Feed the waiting batches to the core; return how many."""
         n = 0
-        items: list[tuple[str, bytes]] = []
         while n < MAX_BATCHES_PER_ROUND:
             sample = self.sub.try_recv()
             if sample is None:
@@ -250,14 +249,11 @@ class FleetMonitor:
             rover_id = rover_of_key(str(sample.key_expr))
             if rover_id is None:
                 continue
-            items.append((rover_id, sample.payload.to_bytes()))
-        # Every rover's waiting batches in one call of its pipeline: the more are waiting (the
-        # busier the monitor), the larger and cheaper per frame the calls.
-        records, events = self.core.on_payloads(items, now_s)
-        for event in events:
-            self._event(event)
-        for record in records:
-            self.alert(record)
+            records, events = self.core.on_payload(rover_id, sample.payload.to_bytes(), now_s)
+            for event in events:
+                self._event(event)
+            for record in records:
+                self.alert(record)
         return n
 
     def tick(self, now_s: float) -> None:

@@ -32,7 +32,6 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import Enum
 
-from ground_station.fastlog import FrameBatch
 from ground_station.fdi import FdiConfig, RoverSnapshot
 from ground_station.pipeline import MonitorPipeline
 from protocols.alerts import AlertRecord, AlertState
@@ -148,48 +147,6 @@ class FleetRover:
             self.last_rx_s = now_s
         return out
 
-    def on_batches(self, decoded: list[DecodedBatch], now_s: float) -> list[AlertRecord]:
-        """Several decoded batches received at ``now_s``, in order: the same records as
-        :meth:`on_batch` one by one, their frames judged in one
-        :meth:`MonitorPipeline.on_batch <ground_station.pipeline.MonitorPipeline.on_batch>`
-        (a call costs about as much as 10 frames, so more frames per call are cheaper)."""
-        t_s: list[float] = []
-        ids: list[int] = []
-        payloads: list[bytes] = []
-        flagged = []
-        for d in decoded:
-            self.receiver.on_batch(d)
-            if d.error is not None:
-                self.last_error = f"batch {d.batch.seq}: {d.error}"
-            for f in d.batch.frames:
-                t = f.t_s
-                if self.last_frame_t_s is not None and t < self.last_frame_t_s:
-                    t = self.last_frame_t_s  # never backwards, as on the bus
-                self.last_frame_t_s = t
-                if self.first_frame_t_s is None:
-                    self.first_frame_t_s = t
-                if f.is_extended_id or f.is_remote_frame or f.is_error_frame or f.is_fd:
-                    flagged.append(len(t_s))
-                t_s.append(t)
-                ids.append(f.arbitration_id)
-                payloads.append(f.data)
-        out: list[AlertRecord] = []
-        if t_s:
-            batch = FrameBatch.from_frames(t_s, ids, payloads)
-            frames = [f for d in decoded for f in d.batch.frames]
-            for k in flagged:
-                f = frames[k]
-                batch.is_extended_id[k] = f.is_extended_id
-                batch.is_remote_frame[k] = f.is_remote_frame
-                batch.is_error_frame[k] = f.is_error_frame
-                batch.is_fd[k] = f.is_fd
-            out = self.pipeline.on_batch(batch)
-        if self.first_rx_s is None:
-            self.first_rx_s = now_s
-        if any(d.batch.frames for d in decoded):
-            self.last_rx_s = now_s
-        return out
-
     def silent_s(self, now_s: float) -> float:
         """Receive-clock seconds since the last frame arrived (0 before any)."""
         return 0.0 if self.last_rx_s is None else max(0.0, now_s - self.last_rx_s)
@@ -297,42 +254,6 @@ class FleetCore:
             self._handed.pop(rover_id, None)
             self._seen.add(rover_id)
         return rover.on_batch(decoded, now_s), events
-
-    def on_payloads(self, items: list[tuple[str, bytes]], now_s: float
-                    ) -> tuple[list[AlertRecord], list[FleetEvent]]:
-        """Samples of ``rover/<id>/can`` received together at ``now_s``, in order: each rover's
-        batches go to its pipeline in one call (:meth:`FleetRover.on_batches`), rover by rover
-        in the order they were first heard here; each rover's records are those
-        :meth:`on_payload` gives one sample at a time."""
-        events: list[FleetEvent] = []
-        grouped: dict[str, list[DecodedBatch]] = {}
-        for rover_id, payload in items:
-            self.counts.batches += 1
-            if not self.owns(rover_id):
-                self.counts.not_mine += 1
-                self._seen.add(rover_id)
-                continue
-            try:
-                decoded = decode_batch(payload)
-            except DownlinkError as exc:
-                self.counts.undecodable += 1
-                self.counts.last_error = f"rover {rover_id}: {exc}"
-                bad = self.rovers.get(rover_id)
-                if bad is not None:
-                    bad.bad_batches += 1
-                    bad.last_error = str(exc)
-                continue
-            if rover_id not in self.rovers:
-                self._add(rover_id)
-                kind = EventKind.TAKEN_OVER if rover_id in self._seen else EventKind.NEW
-                events.append(FleetEvent(kind, rover_id, None))
-                self._handed.pop(rover_id, None)
-                self._seen.add(rover_id)
-            grouped.setdefault(rover_id, []).append(decoded)
-        out: list[AlertRecord] = []
-        for rover_id, batches in grouped.items():
-            out += self.rovers[rover_id].on_batches(batches, now_s)
-        return out, events
 
     def tick(self, now_s: float) -> list[AlertRecord]:
         """Loss watch of every silent rover (receive clock ``now_s``)."""
