@@ -132,11 +132,11 @@ def mutate(frames: list[Frame], rng: random.Random, n: int) -> list[Frame]:
             out[i], out[i + 1] = out[i + 1], out[i]  # reordered
         elif kind == 3:
             out[i] = (t + rng.uniform(-0.05, 0.05), ident, data, flags)
-        elif kind == 4:
+        elif kind == 4 and data:
             b = bytearray(data)
             b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
             out[i] = (t, ident, bytes(b), flags)
-        elif kind == 5 and ident in (0x201, 0x202, 0x203, 0x204):
+        elif kind == 5 and ident in (0x201, 0x202, 0x203, 0x204) and len(data) == 8:
             counter = (data[6] + rng.choice([0, 1, 5])) & 0x0F
             forged = encode_motor_telemetry(ident - 0x200, rng.uniform(-40, 40), 12.0, 6.5,
                                             counter)
