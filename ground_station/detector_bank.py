@@ -1119,6 +1119,7 @@ STOP_AFTER_DETECTOR = 2  # _after_detector goes on from the detector's verdict
 STOP_ERROR = 3  # the detector's arithmetic failed (WheelDetector.update raises)
 STOP_TICK = 4  # on_tick takes the event
 STOP_THERMAL = 5  # on_temperature (no state of the kernel's)
+STOP_BLOCK = 6  # the sample ends an estimator block: _from_estimator goes on from there
 
 # global floats
 G_T = 0  # RoverFdi._t, nan for None
@@ -1171,7 +1172,8 @@ I_DIRTY = 6
 I_HAS_T_LAST = 7
 I_BLOCK_MIN = 8
 I_CHANNEL = 9
-N_FDI_I = 10
+I_MOVED = 10  # the wheel's newest time and values moved (a sample got past the detector)
+N_FDI_I = 11
 
 
 @_njit
@@ -1252,8 +1254,7 @@ def _fdi_kernel(e, n_ev, ev_kind, ev_slot, ev_t, ev_v, g, fw, iw, p, state, hist
             return e, STOP_SAMPLE, 0
         n = iw[w, I_N]
         t0 = t if n == 0 else fw[w, W_T0]
-        if not (t - t0 < fw[w, W_BLOCK_END] or n + 1 < iw[w, I_BLOCK_MIN]):
-            return e, STOP_SAMPLE, 0  # the sample ends the estimator's block
+        block_end = not (t - t0 < fw[w, W_BLOCK_END] or n + 1 < iw[w, I_BLOCK_MIN])
         current = ev_v[e, 0]
         speed = ev_v[e, 1]
         voltage = ev_v[e, 2]
@@ -1302,6 +1303,10 @@ def _fdi_kernel(e, n_ev, ev_kind, ev_slot, ev_t, ev_v, g, fw, iw, p, state, hist
         fw[w, W_I] = current
         fw[w, W_W] = speed
         fw[w, W_V] = voltage
+        iw[w, I_MOVED] = 1
+        if block_end:
+            # the estimator's block and what follows it are RoverFdi._from_estimator's
+            return e, STOP_BLOCK, outcome
         if n == 0:
             fw[w, W_T0] = t
         iw[w, I_N] = n + 1

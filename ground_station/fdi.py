@@ -619,6 +619,14 @@ class RoverFdi:
                 ws.widen_t_s = t_s
                 ws.nominal_run = 0
         ws.changed = change
+        return self._from_estimator(ws, t_s, current_a, speed_rad_s, voltage_v, verdict, change,
+                                    out)
+
+    def _from_estimator(self, ws: _Wheel, t_s: float, current_a: float, speed_rad_s: float,
+                        voltage_v: float, verdict: WheelVerdict, change: bool,
+                        out: list[AlertRecord]) -> list[AlertRecord]:
+        """The rest of :meth:`on_sample` from the estimator on (``change``: the change test
+        fires now); the batch kernel hands a quiet sample that ends a block over here."""
         # The estimator weighs blocks by the differences' noise: the test's own level may
         # carry a short that was there while the baseline was learnt.
         if ws.estimator.update(t_s, current_a, speed_rad_s, voltage_v, verdict.noise_fast_v):

@@ -11,8 +11,10 @@ same state arrays), keep the recent samples (:class:`~ground_station.fdi.RecentS
 same arrays) and add the sample to the estimator's block. :func:`_fdi_kernel` does exactly
 that, and stops at the first event that is not quiet:
 
-* a sample of a wheel that is not quiet, that ends an estimator block, or that comes too late:
-  :meth:`RoverFdi.on_sample` takes it whole;
+* a sample of a wheel that is not quiet, or that comes too late: :meth:`RoverFdi.on_sample`
+  takes it whole;
+* a quiet sample that ends an estimator block: the kernel has done all but the block, and
+  :meth:`RoverFdi._from_estimator <ground_station.fdi.RoverFdi._from_estimator>` does the rest;
 * a sample after which the detector names a model or the change test fires: the kernel has
   done what ``on_sample`` does up to the detector, and
   :meth:`RoverFdi._after_detector <ground_station.fdi.RoverFdi._after_detector>` does the rest;
@@ -56,6 +58,7 @@ from ground_station.detector_bank import (
     I_FRAMES,
     I_HAS_PREV,
     I_HAS_T_LAST,
+    I_MOVED,
     I_N,
     I_QUIET,
     I_STEADY,
@@ -64,6 +67,7 @@ from ground_station.detector_bank import (
     N_FDI_I,
     N_FDI_W,
     STOP_AFTER_DETECTOR,
+    STOP_BLOCK,
     STOP_END,
     STOP_ERROR,
     STOP_SAMPLE,
@@ -93,7 +97,7 @@ from ground_station.detector_bank import (
     _fdi_kernel,
 )
 
-__all__ = ["EV_MOTOR", "EV_THERMAL", "EV_TICK", "STOP_AFTER_DETECTOR", "STOP_END",
+__all__ = ["EV_MOTOR", "EV_THERMAL", "EV_TICK", "STOP_AFTER_DETECTOR", "STOP_BLOCK", "STOP_END",
            "STOP_ERROR", "STOP_SAMPLE", "STOP_THERMAL", "STOP_TICK", "FdiBatch"]
 
 if TYPE_CHECKING:
@@ -185,7 +189,7 @@ class FdiBatch:
         iw[I_STEADY] = int(t_last is not None and not ws.silent and lost.quiet and short.quiet
                            and not ws.changed and not ws.tracker.samples
                            and (ws.nominal_run < self._hold_blocks or ws.assessment is None))
-        iw[I_FRAMES] = iw[I_QUIET] = iw[I_DIRTY] = 0
+        iw[I_FRAMES] = iw[I_QUIET] = iw[I_DIRTY] = iw[I_MOVED] = 0
         iw[I_CHANNEL] = ws.detector.channel
         iw[I_N] = est._n
         iw[I_BLOCK_MIN] = est._block_min_samples
@@ -220,9 +224,10 @@ class FdiBatch:
         ws.lost.clock_s = fw[W_LOST_CLOCK]
         ws.short.clock_s = fw[W_SHORT_CLOCK]
         ws.corrupt.clock_s = fw[W_CORRUPT_CLOCK]
-        if iw[I_QUIET]:
+        if iw[I_MOVED]:
             ws.t_last = fw[W_T_LAST]
             ws.values = (fw[W_I], fw[W_W], fw[W_V])
+        if iw[I_QUIET]:
             est = ws.estimator
             est._n = iw[I_N]
             est._t0 = fw[W_T0]
@@ -237,7 +242,7 @@ class FdiBatch:
             ws.ratio = None
             ws.ratio_sigma = None
             ws.pattern = ws.duty = None
-        iw_row[I_FRAMES] = iw_row[I_QUIET] = iw_row[I_DIRTY] = 0
+        iw_row[I_FRAMES] = iw_row[I_QUIET] = iw_row[I_DIRTY] = iw_row[I_MOVED] = 0
 
     def run(self, e: int, n_ev: int, events: tuple[Any, ...]) -> tuple[int, int, int]:
         ev_kind, _, ev_slot, ev_t, ev_v = events

@@ -349,6 +349,7 @@ class MonitorPipeline:
         from ground_station.detector_bank import _raise_for
         from ground_station.fdi_batch import (
             STOP_AFTER_DETECTOR,
+            STOP_BLOCK,
             STOP_END,
             STOP_ERROR,
             STOP_SAMPLE,
@@ -392,6 +393,11 @@ class MonitorPipeline:
                     verdict = ws.detector.verdict
                     assert verdict is not None
                     alerts = fdi._after_detector(ws, t_ev, v0, v1, v2, verdict, ws.t_last, [])
+                elif why == STOP_BLOCK:
+                    ws = fdi._wheels[slot + 1]
+                    verdict = ws.detector.verdict
+                    assert verdict is not None
+                    alerts = fdi._from_estimator(ws, t_ev, v0, v1, v2, verdict, False, [])
                 else:
                     assert why == STOP_ERROR
                     fb.store()
