@@ -1177,6 +1177,24 @@ N_FDI_I = 11
 
 
 @_njit
+def _decayed(t, rate_t, good, bad, tau):
+    """A corrupt-frame rate's counts decayed from ``rate_t`` to ``t`` (``_Rate.advance``)."""
+    if t > rate_t:
+        decay = math.exp(-(t - rate_t) / tau)
+        return good * decay, bad * decay
+    return good, bad
+
+
+@_njit
+def _corrupt_active(good, bad, g):
+    """``RoverFdi._corrupt_update``'s test: corrupt frames fast enough and a large enough
+    share of the frames."""
+    total = good + bad
+    return (bad / g[G_TAU] >= g[G_CORRUPT_HZ] and total > 0
+            and bad / total >= g[G_CORRUPT_FRACTION])
+
+
+@_njit
 def _fdi_kernel(e, n_ev, ev_kind, ev_slot, ev_t, ev_v, g, fw, iw, p, state, hist, rbuf, rhc):
     """Events ``e..n_ev-1`` while they are quiet (module docstring); return ``(the first event
     that is not, why: STOP_*, the detector's outcome code)``."""
@@ -1193,29 +1211,15 @@ def _fdi_kernel(e, n_ev, ev_kind, ev_slot, ev_t, ev_v, g, fw, iw, p, state, hist
                     return e, STOP_TICK, 0
                 rate_t = fw[w, W_RATE_T]
                 if rate_t != never:
-                    good = fw[w, W_GOOD]
-                    bad = fw[w, W_BAD]
-                    if t > rate_t:
-                        decay = math.exp(-(t - rate_t) / g[G_TAU])
-                        good *= decay
-                        bad *= decay
-                    total = good + bad
-                    if (bad / g[G_TAU] >= g[G_CORRUPT_HZ] and total > 0
-                            and bad / total >= g[G_CORRUPT_FRACTION]):
+                    good, bad = _decayed(t, rate_t, fw[w, W_GOOD], fw[w, W_BAD], g[G_TAU])
+                    if _corrupt_active(good, bad, g):
                         return e, STOP_TICK, 0
             if g[G_ROVER_OK] == 0.0:
                 return e, STOP_TICK, 0
             rate_t = g[G_ROVER_RATE_T]
             if rate_t != never:
-                good = g[G_ROVER_GOOD]
-                bad = g[G_ROVER_BAD]
-                if t > rate_t:
-                    decay = math.exp(-(t - rate_t) / g[G_TAU])
-                    good *= decay
-                    bad *= decay
-                total = good + bad
-                if (bad / g[G_TAU] >= g[G_CORRUPT_HZ] and total > 0
-                        and bad / total >= g[G_CORRUPT_FRACTION]):
+                good, bad = _decayed(t, rate_t, g[G_ROVER_GOOD], g[G_ROVER_BAD], g[G_TAU])
+                if _corrupt_active(good, bad, g):
                     return e, STOP_TICK, 0
             # quiet: on_tick's clocks and decays
             if math.isnan(g[G_T]) or t > g[G_T]:
@@ -1225,20 +1229,18 @@ def _fdi_kernel(e, n_ev, ev_kind, ev_slot, ev_t, ev_v, g, fw, iw, p, state, hist
                     fw[w, W_LOST_CLOCK] = t
                 rate_t = fw[w, W_RATE_T]
                 if rate_t != never:
+                    fw[w, W_GOOD], fw[w, W_BAD] = _decayed(t, rate_t, fw[w, W_GOOD],
+                                                           fw[w, W_BAD], g[G_TAU])
                     if t > rate_t:
-                        decay = math.exp(-(t - rate_t) / g[G_TAU])
-                        fw[w, W_GOOD] *= decay
-                        fw[w, W_BAD] *= decay
                         fw[w, W_RATE_T] = t
                     if not t < fw[w, W_CORRUPT_CLOCK]:
                         fw[w, W_CORRUPT_CLOCK] = t
                 iw[w, I_DIRTY] = 1
             rate_t = g[G_ROVER_RATE_T]
             if rate_t != never:
+                g[G_ROVER_GOOD], g[G_ROVER_BAD] = _decayed(t, rate_t, g[G_ROVER_GOOD],
+                                                           g[G_ROVER_BAD], g[G_TAU])
                 if t > rate_t:
-                    decay = math.exp(-(t - rate_t) / g[G_TAU])
-                    g[G_ROVER_GOOD] *= decay
-                    g[G_ROVER_BAD] *= decay
                     g[G_ROVER_RATE_T] = t
                 if not t < g[G_ROVER_CLOCK]:
                     g[G_ROVER_CLOCK] = t
@@ -1267,9 +1269,8 @@ def _fdi_kernel(e, n_ev, ev_kind, ev_slot, ev_t, ev_v, g, fw, iw, p, state, hist
         if rate_t == never:
             fw[w, W_RATE_T] = t
         elif t > rate_t:
-            decay = math.exp(-(t - rate_t) / g[G_TAU])
-            fw[w, W_GOOD] *= decay
-            fw[w, W_BAD] *= decay
+            fw[w, W_GOOD], fw[w, W_BAD] = _decayed(t, rate_t, fw[w, W_GOOD], fw[w, W_BAD],
+                                                   g[G_TAU])
             fw[w, W_RATE_T] = t
         fw[w, W_GOOD] += 1.0
         if not t < fw[w, W_LOST_CLOCK]:

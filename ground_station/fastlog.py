@@ -466,16 +466,13 @@ def _walk_blf_py(data, stamp, tens, fields, payload):  # type: ignore[no-untyped
         pos = next_pos
 
 
-def _njit_walk():  # type: ignore[no-untyped-def]
-    from ground_station.detector_bank import _njit
-
-    return _njit(_walk_blf_py)
-
-
-_walk_cache: list[Any] = []
+_walk_compiled: list[Any] = []
 
 
 def _walk_blf(data, stamp, tens, fields, payload):  # type: ignore[no-untyped-def]
-    if not _walk_cache:
-        _walk_cache.append(_njit_walk())
-    return _walk_cache[0](data, stamp, tens, fields, payload)
+    """:func:`_walk_blf_py` compiled at its first use (numba is imported only then)."""
+    if not _walk_compiled:
+        from ground_station.detector_bank import _njit
+
+        _walk_compiled.append(_njit(_walk_blf_py))
+    return _walk_compiled[0](data, stamp, tens, fields, payload)

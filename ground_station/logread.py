@@ -351,15 +351,14 @@ class RecordedLog:
     def _fast_blf(self) -> FrameBatch | None:
         """A ``.blf`` of the plain kind read by array code, with the report :meth:`_blf`
         gives; ``None`` (nothing reported) where python-can must read it."""
-        with self._open_binary() as fh:
-            structure = _blf_structure(fh, None if self.compressed else
-                                       os.fstat(fh.fileno()).st_size)
-        if structure.error is not None or structure.header is None:
-            return None
         try:
             with self._open_binary() as fh:
                 raw = fh.read()
         except (OSError, EOFError, zlib.error):
+            return None
+        # (The structure of the bytes in hand: the file is read, and a .gz inflated, once.)
+        structure = _blf_structure(io.BytesIO(raw), len(raw))
+        if structure.error is not None or structure.header is None:
             return None
         batch = parse_blf(raw)
         if batch is None:
