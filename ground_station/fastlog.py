@@ -120,6 +120,20 @@ class FrameBatch:
             data=data, channel=channel)
 
     @classmethod
+    def from_arrays(cls, t_s: npt.NDArray[np.float64], arbitration_id: npt.NDArray[np.int64],
+                    data: npt.NDArray[np.uint8]) -> FrameBatch:
+        """Data frames of ``data.shape[1]`` bytes each (standard identifiers, no flags)."""
+        n, width = data.shape
+        false = np.zeros(n, dtype=bool)
+        lengths = np.full(n, width, dtype=np.int64)
+        return cls(
+            t_s=t_s, arbitration_id=arbitration_id, is_extended_id=false,
+            is_remote_frame=false.copy(), is_error_frame=false.copy(), is_fd=false.copy(),
+            is_rx=np.ones(n, dtype=bool), bitrate_switch=false.copy(),
+            error_state_indicator=false.copy(), dlc=lengths.copy(), length=lengths, data=data,
+            channel=np.empty(n, dtype=object))
+
+    @classmethod
     def from_messages(cls, messages: list[Any]) -> FrameBatch:
         """A batch of python-can ``Message`` objects (or anything with their attributes)."""
         n = len(messages)

@@ -32,10 +32,22 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import Enum
 
+import numpy as np
+import numpy.typing as npt
+
+from ground_station.fastlog import FrameBatch
 from ground_station.fdi import FdiConfig, RoverSnapshot
 from ground_station.pipeline import MonitorPipeline
 from protocols.alerts import AlertRecord, AlertState
-from protocols.downlink import DecodedBatch, DownlinkError, DownlinkReceiver, decode_batch
+from protocols.downlink import (
+    FRAME_OVERHEAD_BYTES,
+    HEADER_BYTES,
+    DecodedBatch,
+    DownlinkError,
+    DownlinkReceiver,
+    decode_batch,
+    decode_header,
+)
 
 #: tick the loss watch of a rover silent for longer than this (receive clock, s)
 SILENCE_TICK_S = 0.05
@@ -43,6 +55,52 @@ SILENCE_TICK_S = 0.05
 SYSID_RANGE = range(1, 251)
 
 _TRAILING_NUMBER = re.compile(r"(\d+)$")
+
+#: One classical 8-byte data frame of a downlink batch (protocols.downlink's layout).
+_PLAIN_FRAME = np.dtype([("dt_us", "<u4"), ("can_id", "<u4"), ("dlc_flags", "u1"),
+                         ("data", "u1", (8,))])
+assert _PLAIN_FRAME.itemsize == FRAME_OVERHEAD_BYTES + 8
+#: below this many seconds a whole microsecond's float is canonical_time_s of itself: its
+#: nearest float is within half a spacing (at most 2**-21 s) of it, so it formats back to
+#: those microseconds, and reads back as itself
+_CANONICAL_BELOW_S = 2.0 ** 33
+
+
+@dataclass(frozen=True)
+class PlainBatch:
+    """A whole downlink batch of classical 8-byte data frames with standard identifiers (what
+    an uplink of rover-hil frames sends), its frames as arrays: see :func:`decode_plain`."""
+
+    seq: int
+    dropped_frames: int
+    dropped_batches: int
+    t_s: npt.NDArray[np.float64]
+    arbitration_id: npt.NDArray[np.int64]
+    data: npt.NDArray[np.uint8]
+
+
+def decode_plain(payload: bytes) -> PlainBatch | None:
+    """``payload`` as a :class:`PlainBatch`, or ``None`` if any of it is not plain (then
+    :func:`~protocols.downlink.decode_batch` decodes it, damage and all). The frames and their
+    times are those ``decode_batch`` gives (``t_us / 1e6``, exact below 2**53 us)."""
+    if len(payload) < HEADER_BYTES:
+        return None
+    try:
+        _, count, seq, dropped_f, dropped_b, base_us = decode_header(payload)
+    except DownlinkError:
+        return None
+    if not count or len(payload) != HEADER_BYTES + count * _PLAIN_FRAME.itemsize:
+        return None
+    rows = np.frombuffer(payload, dtype=_PLAIN_FRAME, count=count, offset=HEADER_BYTES)
+    can_id = rows["can_id"]
+    if (rows["dlc_flags"] != 8).any() or int(can_id.max()) > 0x7FF:
+        return None  # FD, flagged, extended, or another length
+    dt_us = rows["dt_us"]
+    if base_us + int(dt_us.max()) >= 2 ** 53:
+        return None
+    t_us = dt_us.astype(np.int64) + base_us
+    return PlainBatch(seq, dropped_f, dropped_b, t_us / 1e6, can_id.astype(np.int64),
+                      rows["data"].copy())
 
 
 def rendezvous_score(member: str, rover_id: str) -> int:
@@ -129,22 +187,49 @@ class FleetRover:
         self.receiver.on_batch(decoded)
         if decoded.error is not None:
             self.last_error = f"batch {decoded.batch.seq}: {decoded.error}"
-        out: list[AlertRecord] = []
-        for f in decoded.batch.frames:
+        frames = decoded.batch.frames
+        t_s: list[float] = []
+        for f in frames:
             t = f.t_s
             if self.last_frame_t_s is not None and t < self.last_frame_t_s:
                 t = self.last_frame_t_s  # never backwards, as on the bus
             self.last_frame_t_s = t
             if self.first_frame_t_s is None:
                 self.first_frame_t_s = t
-            out += self.pipeline.on_frame(t, f.arbitration_id, f.data,
-                                          is_extended_id=f.is_extended_id,
-                                          is_remote_frame=f.is_remote_frame,
-                                          is_error_frame=f.is_error_frame, is_fd=f.is_fd)
+            t_s.append(t)
+        out: list[AlertRecord] = []
+        if frames:
+            batch = FrameBatch.from_frames(t_s, [f.arbitration_id for f in frames],
+                                           [f.data for f in frames])
+            for k, f in enumerate(frames):
+                if f.is_extended_id or f.is_remote_frame or f.is_error_frame or f.is_fd:
+                    batch.is_extended_id[k] = f.is_extended_id
+                    batch.is_remote_frame[k] = f.is_remote_frame
+                    batch.is_error_frame[k] = f.is_error_frame
+                    batch.is_fd[k] = f.is_fd
+            out = self.pipeline.on_batch(batch)
         if self.first_rx_s is None:
             self.first_rx_s = now_s
         if decoded.batch.frames:
             self.last_rx_s = now_s
+        return out
+
+    def on_plain(self, plain: PlainBatch, now_s: float) -> list[AlertRecord]:
+        """:meth:`on_batch` of a batch :func:`decode_plain` read (the same records)."""
+        self.receiver.on_header(plain.seq, len(plain.t_s), plain.dropped_frames,
+                                plain.dropped_batches)
+        t = np.maximum.accumulate(plain.t_s)  # never backwards, as on the bus
+        if self.last_frame_t_s is not None:
+            t = np.maximum(t, self.last_frame_t_s)
+        last = float(t[-1])
+        if self.first_frame_t_s is None:
+            self.first_frame_t_s = float(t[0])
+        self.last_frame_t_s = last
+        out = self.pipeline.on_batch(FrameBatch.from_arrays(t, plain.arbitration_id, plain.data),
+                                     times_canonical=last < _CANONICAL_BELOW_S)
+        if self.first_rx_s is None:
+            self.first_rx_s = now_s
+        self.last_rx_s = now_s
         return out
 
     def silent_s(self, now_s: float) -> float:
@@ -235,16 +320,19 @@ class FleetCore:
             self.counts.not_mine += 1
             self._seen.add(rover_id)
             return [], []
-        try:
-            decoded = decode_batch(payload)
-        except DownlinkError as exc:
-            self.counts.undecodable += 1
-            self.counts.last_error = f"rover {rover_id}: {exc}"
-            rover = self.rovers.get(rover_id)
-            if rover is not None:
-                rover.bad_batches += 1
-                rover.last_error = str(exc)
-            return [], []
+        plain = decode_plain(payload)
+        decoded = None
+        if plain is None:
+            try:
+                decoded = decode_batch(payload)
+            except DownlinkError as exc:
+                self.counts.undecodable += 1
+                self.counts.last_error = f"rover {rover_id}: {exc}"
+                rover = self.rovers.get(rover_id)
+                if rover is not None:
+                    rover.bad_batches += 1
+                    rover.last_error = str(exc)
+                return [], []
         events: list[FleetEvent] = []
         rover = self.rovers.get(rover_id)
         if rover is None:
@@ -253,6 +341,9 @@ class FleetCore:
             events.append(FleetEvent(kind, rover_id, None))
             self._handed.pop(rover_id, None)
             self._seen.add(rover_id)
+        if decoded is None:
+            assert plain is not None
+            return rover.on_plain(plain, now_s), events
         return rover.on_batch(decoded, now_s), events
 
     def tick(self, now_s: float) -> list[AlertRecord]:

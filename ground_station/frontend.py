@@ -120,6 +120,8 @@ TI_OK = 3  # OK verdicts the kernel gave (added to the counts on store)
 TI_PENDING = 4  # a sample is pending
 TI_PEND_FRAME = 5  # the batch row of the pending sample, -1: from before this batch
 TI_LAST_FRAME = 6  # the batch row of the last accepted frame, -1: from before this batch
+#: a slot's frame row kept from an earlier batch (BatchFrontEnd.carry), not yet stored
+CARRIED = -2
 TI_WHEEL_OK = 7  # the wheel's stream and conflict alarm are quiet
 N_TI = 8
 
@@ -245,17 +247,39 @@ def _steady_kernel(start, t, ident, simple, data, g, tf, ti, last_anomaly_t, slo
     return i, n_ev
 
 
+@_njit
+def _carry_kernel(ti, data, carry_last, carry_pend):
+    """BatchFrontEnd.carry: copy the rows the slots point at, and mark them CARRIED."""
+    for j in range(ti.shape[0]):
+        row = ti[j, TI_LAST_FRAME]
+        if row >= 0:
+            for b in range(8):
+                carry_last[j, b] = data[row, b]
+            ti[j, TI_LAST_FRAME] = CARRIED
+        row = ti[j, TI_PEND_FRAME]
+        if row >= 0:
+            for b in range(8):
+                carry_pend[j, b] = data[row, b]
+            ti[j, TI_PEND_FRAME] = CARRIED
+
+
 class BatchFrontEnd:
     """The kernel's state for one :class:`MonitorPipeline`, loaded from and stored into the
     pipeline's checker, stream judge and FDI objects around each stretch of steady rows."""
 
     def __init__(self, pipeline: MonitorPipeline, tick_period_s: float) -> None:
         self.p = pipeline
+        # (The objects themselves: the pipeline's properties of the same names would first
+        # write the kernel's state into them.)
+        self.streams = pipeline._streams
+        self.checker = pipeline._checker
+        self.fdi = pipeline._fdi
+        self.counts = pipeline._counts
         self.g = np.zeros(N_G)
         self.tf = np.zeros((N_SLOTS, N_TF))
         self.ti = np.zeros((N_SLOTS, N_TI), dtype=np.int64)
         self.last_anomaly_t = np.zeros(4)
-        streams = pipeline.streams
+        streams = self.streams
         cfg = streams.config
         plaus = streams._plausible
         g = self.g
@@ -286,6 +310,9 @@ class BatchFrontEnd:
         self._events: tuple[Any, ...] | None = None
         self._rows_f: list[list[float]] = [[0.0] * N_TF for _ in range(N_SLOTS)]
         self._rows_i: list[list[int]] = [[0] * N_TI for _ in range(N_SLOTS)]
+        # the frames of the slots' rows that are CARRIED (see carry)
+        self._carry_last = np.zeros((N_SLOTS, 8), dtype=np.uint8)
+        self._carry_pend = np.zeros((N_SLOTS, 8), dtype=np.uint8)
 
     # -- state in and out ----------------------------------------------------------------
 
@@ -301,15 +328,14 @@ class BatchFrontEnd:
 
     def period_key(self) -> tuple[Any, ...]:
         """What the slots' periods follow (EmulatorStatus frames move it)."""
-        streams = self.p.streams
+        streams = self.streams
         return (streams._rate_hz, streams._motor_period_s, streams._time_scale)
 
     def load_tracks(self) -> None:
         """The checker's and stream judge's state of the slots; which slots are steady."""
-        p = self.p
-        streams = p.streams
-        checker_streams = p.checker._streams
-        fdi = p.fdi
+        streams = self.streams
+        checker_streams = self.checker._streams
+        fdi = self.fdi
         from ground_station.fdi import _IDLE
 
         rate_known = streams._rate_hz is not None
@@ -378,15 +404,23 @@ class BatchFrontEnd:
         g[G_FIRST_T] = math.nan if p.first_frame_t_s is None else p.first_frame_t_s
         g[G_LAST_T] = math.nan if p.last_frame_t_s is None else p.last_frame_t_s
 
+    def carry(self, data: npt.NDArray[np.uint8]) -> None:
+        """Keep the batch rows the slots' state points at (the last accepted frame, the
+        pending sample's): the next batch goes on from these arrays, and its rows are others."""
+        _carry_kernel(self.ti, data, self._carry_last, self._carry_pend)
+
+    def store_carried(self, ok_position: int) -> None:
+        """:meth:`store_tracks` after :meth:`carry` (every row in hand is a carried one)."""
+        self.store_tracks(self._carry_last, ok_position)
+
     def store_tracks(self, data: npt.NDArray[np.uint8], ok_position: int) -> None:
-        p = self.p
         ti = self.ti
         moved = np.flatnonzero((ti[:, TI_READY] != 0) & (ti[:, TI_OK] != 0)).tolist()
         if not moved:
             return
-        streams = p.streams
-        checker_streams = p.checker._streams
-        verdicts = p.counts.verdicts
+        streams = self.streams
+        checker_streams = self.checker._streams
+        verdicts = self.counts.verdicts
         rows_f = self.tf.tolist()
         rows_i = ti.tolist()
         for j in moved:
@@ -403,11 +437,14 @@ class BatchFrontEnd:
             track.tokens_t = row_f[TF_TOKENS_T]
             track.expected = row_f[TF_EXPECTED]
             track.received += row_i[TI_RECEIVED]
-            track.last_frame = data[row_i[TI_LAST_FRAME], :8].tobytes()
+            row = row_i[TI_LAST_FRAME]
+            last_frame = self._carry_last[j] if row == CARRIED else data[row, :8]
+            track.last_frame = last_frame.tobytes()
             row = row_i[TI_PEND_FRAME]
-            if row >= 0:
+            if row != -1:
+                pending = self._carry_pend[j] if row == CARRIED else data[row, :8]
                 track.pending = cast("MotorSample | ThermalSample",
-                                     cs.decode(data[row, :8].tobytes()))
+                                     cs.decode(pending.tobytes()))
                 track.pending_t = row_f[TF_PEND_T]
         ti[moved, TI_OK] = 0
         ti[moved, TI_RECEIVED] = 0

@@ -118,14 +118,14 @@ class MonitorPipeline:
                  observers: Sequence[Observer] = ()) -> None:
         self.rover_id = rover_id
         self.observers: list[Observer] = list(observers)
-        self.checker = FrameChecker()
+        self._checker = FrameChecker()
         if stream_config is None and config is not None:
             # The stream's physical bounds come from the same motor the FDI judges against: a
             # 24 V rover's genuine frames are beyond Table I's 13.7 V and would be withheld.
             stream_config = StreamConfig(plausibility=Plausibility(motor=config.detector.motor))
-        self.streams = StreamMonitor(stream_config)
-        self.fdi = RoverFdi(rover_id, config)
-        self.counts = PipelineCounts()
+        self._streams = StreamMonitor(stream_config)
+        self._fdi = RoverFdi(rover_id, config)
+        self._counts = PipelineCounts()
         self.status: EmulatorStatus | None = None
         self.pose: RoverPose | None = None
         self.last_frame_t_s: float | None = None
@@ -135,16 +135,53 @@ class MonitorPipeline:
         # on_frame's last float timestamp as received, and canonical_time_s of it
         self._memo_raw_t_s = math.nan
         self._memo_t_s = math.nan
+        # True when the batch kernels' arrays are ahead of the objects (after on_batch): the
+        # objects are brought up to date the first time anything else uses them (_sync).
+        self._ahead = False
         self._front: Any = None  # the batch front end, made at the first batch
         self._fdi_batch: Any = None  # and the FDI's quiet path
         #: Called before on_frame hands the FDI a frame's news (batch mode: the FDI's quiet
         #: path writes its state back first), else None.
         self._before_fdi: Callable[[], None] | None = None
 
+    # -- the objects (up to date whenever anything outside on_batch looks at them) ---------
+
+    @property
+    def checker(self) -> FrameChecker:
+        if self._ahead:
+            self._sync()
+        return self._checker
+
+    @property
+    def streams(self) -> StreamMonitor:
+        if self._ahead:
+            self._sync()
+        return self._streams
+
+    @property
+    def fdi(self) -> RoverFdi:
+        if self._ahead:
+            self._sync()
+        return self._fdi
+
+    @property
+    def counts(self) -> PipelineCounts:
+        if self._ahead:
+            self._sync()
+        return self._counts
+
+    def _sync(self) -> None:
+        """Write what the batch kernels did since the last batch into the objects."""
+        self._ahead = False
+        self._front.store_carried(_OK_POSITION)
+        self._fdi_batch.store()
+
     def on_frame(self, t_s: float, arbitration_id: int, data: bytes | bytearray | memoryview,
                  *, is_extended_id: bool = False, is_remote_frame: bool = False,
                  is_error_frame: bool = False, is_fd: bool = False) -> list[AlertRecord]:
         """Check and use one received frame at telemetry time ``t_s``; return alert records."""
+        if self._ahead:
+            self._sync()
         if type(t_s) is float and t_s == self._memo_raw_t_s and t_s != 0.0:
             # The frames of one cycle often share a timestamp: its rounding is reused. (Two
             # equal floats are the same number, so round the same, but for 0.0 == -0.0; other
@@ -154,13 +191,13 @@ class MonitorPipeline:
             t = canonical_time_s(t_s)
             if type(t_s) is float:
                 self._memo_raw_t_s, self._memo_t_s = t_s, t
-        counts = self.counts
+        counts = self._counts
         counts.frames += 1
         if type(data) is bytearray:
             # python-can's Message.data: one copy, for the checker and the stream judge both
             # (each would make its own; the same verdicts, as both take any bytes-like data).
             data = bytes(data)
-        result = self.checker.check(arbitration_id, data, is_extended_id=is_extended_id,
+        result = self._checker.check(arbitration_id, data, is_extended_id=is_extended_id,
                                     is_remote_frame=is_remote_frame,
                                     is_error_frame=is_error_frame, is_fd=is_fd)
         verdict = result.verdict
@@ -169,7 +206,7 @@ class MonitorPipeline:
         # (``_value_``, the enum's documented attribute: ``.value`` is a Python-level property.)
         counts.verdicts[wheel][verdict._value_] += 1
         sample = result.sample
-        stream = self.streams.on_frame(t, result, data)
+        stream = self._streams.on_frame(t, result, data)
         out: list[AlertRecord]
         if stream is not None:
             out = self._on_stream(t, stream)
@@ -178,7 +215,7 @@ class MonitorPipeline:
             if accepted and sample is not None:
                 if isinstance(sample, EmulatorStatus):
                     self.status = sample
-                    self.streams.on_status(t, sample)
+                    self._streams.on_status(t, sample)
                 elif isinstance(sample, RoverPose):
                     self.pose = sample
         if not accepted and (verdict is _BAD_CRC or verdict is _WRONG_LENGTH
@@ -186,7 +223,7 @@ class MonitorPipeline:
             # UNKNOWN_ID is only counted: a shared bus carries other nodes' frames.
             if self._before_fdi is not None:
                 self._before_fdi()
-            out += self.fdi.on_corrupt(t, wheel or None)
+            out += self._fdi.on_corrupt(t, wheel or None)
         if self.last_frame_t_s is None or t > self.last_frame_t_s:
             self.last_frame_t_s = t
         if self.first_frame_t_s is None:
@@ -194,7 +231,7 @@ class MonitorPipeline:
         if t >= self._next_tick_s:
             if self._before_fdi is not None:
                 self._before_fdi()
-            out += self.fdi.on_tick(t)
+            out += self._fdi.on_tick(t)
             self._next_tick_s = t + TICK_PERIOD_S
         counts.alerts += len(out)
         if self.observers and (out or accepted):
@@ -202,25 +239,25 @@ class MonitorPipeline:
             # hold it): the verdict is the one of the sample the detector has just used.
             diagnosis = None
             if stream is not None and isinstance(stream.release, MotorSample):
-                diagnosis = self.fdi.diagnosis(int(stream.release.wheel))
+                diagnosis = self._fdi.diagnosis(int(stream.release.wheel))
             self._notify(t, sample if accepted else None, out, diagnosis)
         return out
 
     def _on_stream(self, t: float, stream: StreamVerdict) -> list[AlertRecord]:
         """A wheel frame's stream verdict: integrity, corruption, the released sample."""
-        out = self.fdi.on_integrity(t, stream.wheel, stream.consistent, stream.detail)
+        out = self._fdi.on_integrity(t, stream.wheel, stream.consistent, stream.detail)
         if stream.implausible:
-            out += self.fdi.on_corrupt(t, stream.wheel)
+            out += self._fdi.on_corrupt(t, stream.wheel)
         released, t_released = stream.release, stream.release_t_s
         if isinstance(released, MotorSample) and t_released is not None:
-            out += self.fdi.on_sample(t_released, int(released.wheel), released.current_a,
+            out += self._fdi.on_sample(t_released, int(released.wheel), released.current_a,
                                       released.speed_rad_s, released.voltage_v)
         elif isinstance(released, ThermalSample) and t_released is not None:
-            self.fdi.on_temperature(t_released, int(released.wheel), released.temperature_c)
+            self._fdi.on_temperature(t_released, int(released.wheel), released.temperature_c)
         elif stream.held and stream.consistent:
             # Its frames arrive but are withheld for a moment (a duplicate, a late frame): the
             # wheel is heard, not lost.
-            out += self.fdi.on_heard(t, stream.wheel)
+            out += self._fdi.on_heard(t, stream.wheel)
         return out
 
     def on_sample(self, t_s: float, sample: Sample) -> list[AlertRecord]:
@@ -228,10 +265,12 @@ class MonitorPipeline:
 
         No frame check (that adapter did its own); the frame count is the adapter's to keep.
         """
+        if self._ahead:
+            self._sync()
         t = canonical_time_s(t_s)
         out: list[AlertRecord] = []
         if isinstance(sample, MotorSample):
-            out += self.fdi.on_sample(t, int(sample.wheel), sample.current_a,
+            out += self._fdi.on_sample(t, int(sample.wheel), sample.current_a,
                                       sample.speed_rad_s, sample.voltage_v)
         elif isinstance(sample, EmulatorStatus):
             self.status = sample
@@ -242,11 +281,11 @@ class MonitorPipeline:
         if self.first_frame_t_s is None:
             self.first_frame_t_s = t
         if t >= self._next_tick_s:
-            out += self.fdi.on_tick(t)
+            out += self._fdi.on_tick(t)
             self._next_tick_s = t + TICK_PERIOD_S
-        self.counts.alerts += len(out)
+        self._counts.alerts += len(out)
         if self.observers:
-            diag = (self.fdi.diagnosis(int(sample.wheel)) if isinstance(sample, MotorSample)
+            diag = (self._fdi.diagnosis(int(sample.wheel)) if isinstance(sample, MotorSample)
                     else None)
             self._notify(t, sample, out, diag)
         return out
@@ -259,10 +298,15 @@ class MonitorPipeline:
                              is_remote_frame=msg.is_remote_frame,
                              is_error_frame=msg.is_error_frame, is_fd=msg.is_fd)
 
-    def on_batch(self, batch: FrameBatch) -> list[AlertRecord]:
+    def on_batch(self, batch: FrameBatch, *, times_canonical: bool = False
+                 ) -> list[AlertRecord]:
         """Every frame of ``batch`` in order: the same alerts, counts and state as
         :meth:`on_frame` one frame at a time. The wheels' steady frames are judged by the
-        compiled front end (:mod:`ground_station.frontend`), the rest by :meth:`on_frame`."""
+        compiled front end (:mod:`ground_station.frontend`), the rest by :meth:`on_frame`.
+
+        ``times_canonical``: the caller knows every timestamp is already
+        :func:`canonical_time_s` of itself (whole microseconds below 2**33 s, as a downlink
+        batch's are), so they are not rounded again."""
         n = len(batch)
         if not n:
             return []
@@ -274,7 +318,7 @@ class MonitorPipeline:
 
             front = self._front = BatchFrontEnd(self, TICK_PERIOD_S)
         raw_t = batch.t_s
-        t = canonical_times(raw_t)
+        t = raw_t if times_canonical else canonical_times(raw_t)
         ident = batch.arbitration_id
         odd = batch.is_extended_id | batch.is_remote_frame | batch.is_error_frame | batch.is_fd
         simple = ~odd & (batch.length == 8)
@@ -286,11 +330,13 @@ class MonitorPipeline:
         if fb is None:
             from ground_station.fdi_batch import FdiBatch
 
-            fb = self._fdi_batch = FdiBatch(self.fdi)
+            fb = self._fdi_batch = FdiBatch(self._fdi)
         out: list[AlertRecord] = []
-        counts = self.counts
+        counts = self._counts
         # dirty: the kernel moved on from the FDI's objects; touched: Python is moving them
-        flags = {"dirty": False, "touched": False}
+        ahead = self._ahead
+        self._ahead = False
+        flags = {"dirty": ahead, "touched": False}
 
         def before_fdi() -> None:
             if flags["dirty"]:
@@ -299,8 +345,11 @@ class MonitorPipeline:
             flags["touched"] = True
 
         row = 0
-        front.load()
-        fb.load()
+        if not ahead:
+            # (Else the arrays are where the last batch left them, and nothing has used the
+            # objects since: this batch goes on from there as if the two were one.)
+            front.load()
+            fb.load()
         self._before_fdi = before_fdi
         try:
             while row < n:
@@ -340,8 +389,11 @@ class MonitorPipeline:
                 row = stop + 1
         finally:
             self._before_fdi = None
-            front.store(data, _OK_POSITION)
-            before_fdi()
+            # The objects are written when something uses them (_sync), not after every
+            # batch: small batches (a fleet's) cost little more than their frames.
+            front.carry(data)
+            front.store_pipeline()
+            self._ahead = True
         return out
 
     def _events(self, fb: Any, n_ev: int, events: tuple[Any, ...]) -> list[AlertRecord]:
@@ -358,7 +410,7 @@ class MonitorPipeline:
         )
 
         ev_kind, _, ev_slot, ev_t, ev_v = events
-        fdi = self.fdi
+        fdi = self._fdi
         bank_cache = fdi.bank._cache
         out: list[AlertRecord] = []
         n_alerts = 0
@@ -408,7 +460,7 @@ class MonitorPipeline:
                 out += alerts
                 n_alerts += len(alerts)
             e += 1
-        self.counts.alerts += n_alerts
+        self._counts.alerts += n_alerts
         return out
 
     def _each_frame(self, batch: FrameBatch) -> list[AlertRecord]:
@@ -426,9 +478,11 @@ class MonitorPipeline:
 
     def tick(self, t_s: float) -> list[AlertRecord]:
         """Advance the loss watch to ``t_s`` without a frame (live silence only)."""
+        if self._ahead:
+            self._sync()
         t = canonical_time_s(t_s)
-        out = self.fdi.on_tick(t)
-        self.counts.alerts += len(out)
+        out = self._fdi.on_tick(t)
+        self._counts.alerts += len(out)
         if self.observers and out:
             self._notify(t, None, out)
         return out
@@ -441,12 +495,14 @@ class MonitorPipeline:
 
     def summary_rows(self) -> list[tuple[str, dict[str, int]]]:
         """Checker counts per wheel, for a printed summary."""
+        if self._ahead:
+            self._sync()
         rows = []
         for wheel in (1, 2, 3, 4, 0):
-            counts = dict(self.counts.verdicts[wheel])
+            counts = dict(self._counts.verdicts[wheel])
             if wheel and counts:
                 # Lost by the clock as well as by the counter (a 4-bit counter wraps).
-                counts["lost"] = self.streams.lost(0x200 + wheel)
+                counts["lost"] = self._streams.lost(0x200 + wheel)
             if counts:
                 rows.append((f"wheel {wheel}" if wheel else "other", counts))
         return rows

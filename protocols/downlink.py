@@ -158,6 +158,18 @@ def encode_batch(batch: Batch) -> bytes:
     return b"".join(parts)
 
 
+def decode_header(buf: bytes) -> tuple[int, int, int, int, int, int]:
+    """A batch's header: ``(flags, count, seq, dropped_frames, dropped_batches, base_us)``;
+    raises :class:`DownlinkError` if it is short or of another version."""
+    if len(buf) < HEADER_BYTES:
+        raise DownlinkError(f"batch of {len(buf)} bytes is shorter than its "
+                            f"{HEADER_BYTES}-byte header")
+    version, flags, count, seq, dropped_f, dropped_b, base_us = _HEADER.unpack_from(buf, 0)
+    if version != VERSION:
+        raise DownlinkError(f"batch version {version} is not supported (expected {VERSION})")
+    return flags, count, seq, dropped_f, dropped_b, base_us
+
+
 def decode_batch(payload: bytes | bytearray | memoryview) -> DecodedBatch:
     """Decode one batch. A bad header raises :class:`DownlinkError`; damage after it does not.
 
@@ -165,12 +177,7 @@ def decode_batch(payload: bytes | bytearray | memoryview) -> DecodedBatch:
     Trailing bytes after the last frame count as damage too.
     """
     buf = bytes(payload)
-    if len(buf) < HEADER_BYTES:
-        raise DownlinkError(f"batch of {len(buf)} bytes is shorter than its "
-                            f"{HEADER_BYTES}-byte header")
-    version, flags, count, seq, dropped_f, dropped_b, base_us = _HEADER.unpack_from(buf, 0)
-    if version != VERSION:
-        raise DownlinkError(f"batch version {version} is not supported (expected {VERSION})")
+    flags, count, seq, dropped_f, dropped_b, base_us = decode_header(buf)
     frames: list[Frame] = []
     offset = HEADER_BYTES
     error: str | None = None
@@ -307,17 +314,23 @@ class DownlinkReceiver:
 
     def on_batch(self, decoded: DecodedBatch) -> None:
         batch = decoded.batch
+        self.on_header(batch.seq, len(batch.frames), batch.dropped_frames,
+                       batch.dropped_batches, decoded.error)
+
+    def on_header(self, seq: int, frames: int, dropped_frames: int, dropped_batches: int,
+                  error: str | None = None) -> None:
+        """:meth:`on_batch` from the header's fields and the frames decoded."""
         self.batches += 1
-        self.frames += len(batch.frames)
-        if decoded.error is not None:
+        self.frames += frames
+        if error is not None:
             self.damaged += 1
-            self.last_error = decoded.error
-        self.uplink_dropped_frames = batch.dropped_frames
-        self.uplink_dropped_batches = batch.dropped_batches
+            self.last_error = error
+        self.uplink_dropped_frames = dropped_frames
+        self.uplink_dropped_batches = dropped_batches
         if self._last_seq is not None:
-            step = (batch.seq - self._last_seq) % _U32
+            step = (seq - self._last_seq) % _U32
             if 0 < step < _U32 // 2:
-                dropped_between = (batch.dropped_batches - self._last_dropped_b) % _U32
+                dropped_between = (dropped_batches - self._last_dropped_b) % _U32
                 self.lost_batches += max(0, step - 1 - dropped_between)
-        self._last_seq = batch.seq
-        self._last_dropped_b = batch.dropped_batches
+        self._last_seq = seq
+        self._last_dropped_b = dropped_batches

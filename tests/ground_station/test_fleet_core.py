@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from emulator.fleet_runtime import FleetEmulatorCore, rover_ids
 from emulator.mission import resolve_mission
@@ -128,3 +130,92 @@ def test_sysids(rover: str, taken: set[int], base: int, expected: int) -> None:
 def test_sysids_run_out() -> None:
     with pytest.raises(ValueError):
         assign_sysid("x", set(range(1, 251)))
+
+
+def _rover_state(core: FleetCore) -> dict:
+    from dataclasses import asdict
+    out = {}
+    for rover_id, rover in core.rovers.items():
+        p = rover.pipeline
+        out[rover_id] = (asdict(rover.receiver), rover.first_frame_t_s, rover.last_frame_t_s,
+                         rover.first_rx_s, rover.last_rx_s, p.counts.frames,
+                         {w: dict(c) for w, c in p.counts.verdicts.items()}, p.summary_rows(),
+                         p.fdi.snapshot())
+    return out
+
+
+def test_plain_batches_as_arrays_give_what_decoded_frames_give(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A fleet whose batches are all read by decode_plain (arrays, no rounding) and one whose
+    batches all go through decode_batch's frames: the same records, counts and state, with
+    a short, a silence tick and a rover's clock that steps back in between."""
+    from ground_station import fleet_core
+
+    def run(plain: bool) -> tuple[list, dict]:
+        if not plain:
+            monkeypatch.setattr(fleet_core, "decode_plain", lambda payload: None)
+        fleet = FleetEmulatorCore(rover_ids(2), resolve_mission("patrol"), seed=5)
+        core = FleetCore()
+        ups = [Uplink() for _ in range(2)]
+        records = _drive(fleet, core, ups, 2.6)
+        fleet.core("rover1").inject(2, "A", 0.3)
+        records += _drive(fleet, core, ups, 3.4)
+        # a batch whose first frame is older than the rover's last: held at the last time
+        back = encode_batch(ups[1].seal((Frame(round((T0_S + 3.0) * 1e6), 0x7FF, bytes(8)),
+                                         Frame(round((T0_S + 3.5) * 1e6), 0x7FF, bytes(8)))))
+        records += core.on_payload("rover2", back, T0_S + 3.41)[0]
+        records += core.tick(T0_S + 3.9)
+        records += _drive(fleet, core, ups, 4.5)
+        monkeypatch.undo()
+        return [r.to_dict() if hasattr(r, "to_dict") else repr(r) for r in records], \
+            _rover_state(core)
+
+    got, got_state = run(plain=True)
+    want, want_state = run(plain=False)
+    assert any("short" in repr(r) for r in want)
+    assert got == want
+    assert got_state == want_state
+
+
+@pytest.mark.parametrize("frame", [
+    Frame(1_000_000, 0x201, bytes(4)),                       # another length
+    Frame(1_000_000, 0x201, bytes(8), is_extended_id=True),  # extended
+    Frame(1_000_000, 0x201, bytes(8), is_remote_frame=True),
+    Frame(1_000_000, 0x201, bytes(8), is_error_frame=True),
+    Frame(1_000_000, 0x201, bytes(8), is_fd=True),
+    Frame(2 ** 53, 0x201, bytes(8)),                         # beyond exact microseconds
+])
+def test_a_batch_that_is_not_plain_is_left_to_decode_batch(frame: Frame) -> None:
+    from ground_station.fleet_core import decode_plain
+
+    first = Frame(frame.t_us, 0x202, bytes(range(8)))
+    assert decode_plain(encode_batch(Batch(0, (first, frame)))) is None
+    plain = Frame(1_000_000, 0x202, bytes(range(8)))
+    assert decode_plain(encode_batch(Batch(0, (plain,)))) is not None
+    assert decode_plain(encode_batch(Batch(0, (plain,)))[:-1]) is None  # damaged
+    assert decode_plain(encode_batch(Batch(0, ()))) is None
+    assert decode_plain(b"\x02" + encode_batch(Batch(0, (plain,)))[1:]) is None  # version
+
+
+def test_a_plain_batch_reads_the_frames_decode_batch_reads() -> None:
+    from ground_station.fleet_core import decode_plain
+    from protocols.downlink import decode_batch
+
+    frames = tuple(Frame(1_800_000_000_000_000 + 7 * k, 0x201 + k % 8, bytes([k] * 8))
+                   for k in range(40))
+    payload = encode_batch(Batch(9, frames, 3, 2))
+    plain = decode_plain(payload)
+    decoded = decode_batch(payload).batch
+    assert plain is not None
+    assert (plain.seq, plain.dropped_frames, plain.dropped_batches) == (9, 3, 2)
+    assert plain.t_s.tolist() == [f.t_s for f in decoded.frames]
+    assert plain.arbitration_id.tolist() == [f.arbitration_id for f in decoded.frames]
+    assert [bytes(row) for row in plain.data] == [f.data for f in decoded.frames]
+
+
+@settings(max_examples=2000)
+@given(st.integers(min_value=0, max_value=2 ** 33 * 10 ** 6 - 1))
+def test_whole_microseconds_below_2_pow_33_s_are_canonical(t_us: int) -> None:
+    from ground_station.pipeline import canonical_time_s
+
+    assert canonical_time_s(t_us / 1e6) == t_us / 1e6

@@ -104,7 +104,20 @@ def batched(frames: list[Frame], rng: random.Random) -> tuple[list[str], dict[st
     i = 0
     while i < len(frames):
         size = rng.choice([1, 7, 64, 500, 4096])
-        out += p.on_batch(batch_of(frames[i:i + size]))
+        how = rng.random()
+        if how < 0.1:
+            # frame by frame between batches: the objects are brought up to date first
+            for t, ident, data, flags in frames[i:i + size]:
+                out += p.on_frame(t, ident, data, is_extended_id=flags.get("ext", False),
+                                  is_remote_frame=flags.get("remote", False),
+                                  is_error_frame=flags.get("error", False),
+                                  is_fd=flags.get("fd", False))
+        else:
+            out += p.on_batch(batch_of(frames[i:i + size]))
+            if how < 0.3:
+                # a reader between batches (a live view, a health publisher)
+                p.fdi.snapshot()
+                assert p.counts.frames == min(i + size, len(frames))
         i += size
     return [to_json(r) for r in out], state(p)
 
