@@ -89,6 +89,19 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def wait_listening(port: int, mon: subprocess.Popen[str], timeout_s: float = 60.0) -> None:
+    """Until the monitor's zenoh session accepts connections on ``port``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if mon.poll() is not None:
+            raise SystemExit(f"the monitor exited: {mon.stderr.read() if mon.stderr else ''}")
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise SystemExit(f"the monitor did not listen on port {port} within {timeout_s:g} s")
+
+
 def cpu_s(pid: int) -> float:
     """User + system CPU seconds of process ``pid`` so far (Linux /proc)."""
     with open(f"/proc/{pid}/stat") as fh:
@@ -102,7 +115,8 @@ def run_size(n: int, seconds: float, slots: list[list[bytes]]) -> dict[str, floa
                             "--zenoh-port", str(port), "--mavlink", "none"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
-    time.sleep(3.0)  # the monitor imports and opens its session
+    wait_listening(port, mon)  # the monitor imports, loads its kernels, opens its session
+    time.sleep(0.5)  # and declares its subscriber
     sent = mp.Value("q", 0)
     start_wall = time.time() + 1.0
     pub = mp.get_context("fork").Process(target=publish,

@@ -69,6 +69,8 @@ from protocols.zenoh_config import drain_queries, endpoint, undeclare_all
 CHANNEL_CAPACITY = 16384
 #: batches handled per loop iteration at most before the outputs get a turn
 MAX_BATCHES_PER_ROUND = 512
+#: key expressions whose rover id is remembered (more are forgotten all at once)
+ROVER_KEYS_KEPT = 65536
 #: alert records each rover's AdvancedPublisher keeps for late joiners
 DEFAULT_ALERT_HISTORY = 32
 #: MAVLink ticks and view refresh (wall s); health publications
@@ -150,6 +152,8 @@ class RoverOutputs:
             out.send(rep.on_alert(record))
 
     def report(self, now_s: float, rover: FleetRover, health: bool) -> None:
+        if not (health or self.mavlink):
+            return  # (a snapshot brings the rover's objects up to date: only when used)
         snap = rover.snapshot
         if health:
             import zenoh
@@ -193,6 +197,7 @@ class FleetMonitor:
         self._entities: list[Any] = []
         self._members: set[str] = set()
         self.events: list[FleetEvent] = []
+        self._rover_of: dict[str, str | None] = {}  # key expression -> rover id (or None)
         self._closed = False
         try:
             if args.alerts == "-":
@@ -246,7 +251,13 @@ class FleetMonitor:
             if sample is None:
                 break
             n += 1
-            rover_id = rover_of_key(str(sample.key_expr))
+            key = str(sample.key_expr)
+            rover_id = self._rover_of.get(key, "")
+            if rover_id == "":
+                rover_id = rover_of_key(key)  # (checked once per key: rover ids repeat)
+                if len(self._rover_of) >= ROVER_KEYS_KEPT:
+                    self._rover_of.clear()
+                self._rover_of[key] = rover_id
             if rover_id is None:
                 continue
             records, events = self.core.on_payload(rover_id, sample.payload.to_bytes(), now_s)
@@ -362,6 +373,9 @@ def run_fleet(args: argparse.Namespace) -> int:
     monitor: FleetMonitor | None = None
     view = FleetView(args.quiet)
     try:
+        from ground_station.warmup import warm_up
+
+        warm_up(config)  # the kernels loaded before the first rover's batch, not on it
         session = open_fleet_session(fleet_net(args), "the fleet monitor's zenoh session")
         monitor = FleetMonitor(args, session, config)
         t_end = math.inf if args.duration is None else time.monotonic() + args.duration

@@ -35,6 +35,7 @@ from enum import Enum
 import numpy as np
 import numpy.typing as npt
 
+from ground_station.detector_bank import _njit
 from ground_station.fastlog import FrameBatch
 from ground_station.fdi import FdiConfig, RoverSnapshot
 from ground_station.pipeline import MonitorPipeline
@@ -56,10 +57,11 @@ SYSID_RANGE = range(1, 251)
 
 _TRAILING_NUMBER = re.compile(r"(\d+)$")
 
-#: One classical 8-byte data frame of a downlink batch (protocols.downlink's layout).
-_PLAIN_FRAME = np.dtype([("dt_us", "<u4"), ("can_id", "<u4"), ("dlc_flags", "u1"),
-                         ("data", "u1", (8,))])
-assert _PLAIN_FRAME.itemsize == FRAME_OVERHEAD_BYTES + 8
+#: bytes of one classical 8-byte data frame in a downlink batch (protocols.downlink's layout:
+#: u32 dt_us, u32 can_id, u8 dlc_flags, 8 data bytes)
+PLAIN_FRAME_BYTES = FRAME_OVERHEAD_BYTES + 8
+#: microseconds below this convert to a float exactly
+MAX_EXACT_US = 2 ** 53
 #: below this many seconds a whole microsecond's float is canonical_time_s of itself: its
 #: nearest float is within half a spacing (at most 2**-21 s) of it, so it formats back to
 #: those microseconds, and reads back as itself
@@ -89,18 +91,40 @@ def decode_plain(payload: bytes) -> PlainBatch | None:
         _, count, seq, dropped_f, dropped_b, base_us = decode_header(payload)
     except DownlinkError:
         return None
-    if not count or len(payload) != HEADER_BYTES + count * _PLAIN_FRAME.itemsize:
+    if not count or len(payload) != HEADER_BYTES + count * PLAIN_FRAME_BYTES:
         return None
-    rows = np.frombuffer(payload, dtype=_PLAIN_FRAME, count=count, offset=HEADER_BYTES)
-    can_id = rows["can_id"]
-    if (rows["dlc_flags"] != 8).any() or int(can_id.max()) > 0x7FF:
-        return None  # FD, flagged, extended, or another length
-    dt_us = rows["dt_us"]
-    if base_us + int(dt_us.max()) >= 2 ** 53:
+    if base_us >= MAX_EXACT_US:
         return None
-    t_us = dt_us.astype(np.int64) + base_us
-    return PlainBatch(seq, dropped_f, dropped_b, t_us / 1e6, can_id.astype(np.int64),
-                      rows["data"].copy())
+    t_s = np.empty(count)
+    ident = np.empty(count, dtype=np.int64)
+    data = np.empty((count, 8), dtype=np.uint8)
+    # (The layout's sizes passed, not read as globals: numba's disk cache would keep another
+    # module's old values.)
+    if not _plain_kernel(np.frombuffer(payload, dtype=np.uint8), HEADER_BYTES,
+                         PLAIN_FRAME_BYTES, count, base_us, t_s, ident, data):
+        return None  # FD, flagged, extended, another length, or past 2**53 us
+    return PlainBatch(seq, dropped_f, dropped_b, t_s, ident, data)
+
+
+@_njit
+def _plain_kernel(buf, header_bytes, frame_bytes, count, base_us, t_s, ident, data):
+    """decode_plain's frames (False at the first that is not plain)."""
+    for k in range(count):
+        at = header_bytes + k * frame_bytes
+        dt_us = (np.int64(buf[at]) | (np.int64(buf[at + 1]) << 8)
+                 | (np.int64(buf[at + 2]) << 16) | (np.int64(buf[at + 3]) << 24))
+        can_id = (np.int64(buf[at + 4]) | (np.int64(buf[at + 5]) << 8)
+                  | (np.int64(buf[at + 6]) << 16) | (np.int64(buf[at + 7]) << 24))
+        if buf[at + 8] != 8 or can_id > 0x7FF:
+            return False
+        t_us = base_us + dt_us
+        if t_us >= MAX_EXACT_US:
+            return False
+        t_s[k] = t_us / 1e6  # (as Frame.t_s: the exact float of t_us, divided once)
+        ident[k] = can_id
+        for b in range(8):
+            data[k, b] = buf[at + 9 + b]
+    return True
 
 
 def rendezvous_score(member: str, rover_id: str) -> int:
