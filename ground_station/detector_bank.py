@@ -1118,8 +1118,9 @@ STOP_SAMPLE = 1  # on_sample takes the event whole
 STOP_AFTER_DETECTOR = 2  # _after_detector goes on from the detector's verdict
 STOP_ERROR = 3  # the detector's arithmetic failed (WheelDetector.update raises)
 STOP_TICK = 4  # on_tick takes the event
-STOP_THERMAL = 5  # on_temperature (no state of the kernel's)
+STOP_THERMAL = 5  # on_temperature takes a wheel's first temperature
 STOP_BLOCK = 6  # the sample ends an estimator block: _from_estimator goes on from there
+STOP_FULL = 7  # the wheel's ring of recent samples is full: RecentStore.reserve, then go on
 
 # global floats
 G_T = 0  # RoverFdi._t, nan for None
@@ -1159,7 +1160,8 @@ W_QW = 17
 W_PREV_I = 18
 W_PREV_W = 19
 W_BLOCK_END = 20
-N_FDI_W = 21
+W_TEMP = 21  # the newest winding temperature the kernel took (degC; I_TEMP_SET)
+N_FDI_W = 22
 
 # per-wheel integers
 I_STEADY = 0
@@ -1173,7 +1175,9 @@ I_HAS_T_LAST = 7
 I_BLOCK_MIN = 8
 I_CHANNEL = 9
 I_MOVED = 10  # the wheel's newest time and values moved (a sample got past the detector)
-N_FDI_I = 11
+I_TEMP_KNOWN = 11  # the wheel has a temperature (a new one changes no meaning: the kernel's)
+I_TEMP_SET = 12  # the kernel took a temperature (W_TEMP)
+N_FDI_I = 13
 
 
 @_njit
@@ -1246,6 +1250,19 @@ def _fdi_kernel(e, n_ev, ev_kind, ev_slot, ev_t, ev_v, g, fw, iw, p, state, hist
                     g[G_ROVER_CLOCK] = t
             e += 1
             continue
+        if kind == EV_THERMAL:
+            # RoverFdi.on_temperature of a wheel whose temperature is known already: the value
+            # alone changes (a first one changes what the estimate's R means: Python's)
+            w = ev_slot[e] - 4
+            if iw[w, I_TEMP_KNOWN] == 0:
+                return e, STOP_THERMAL, 0
+            v = ev_v[e, 0]
+            if math.isfinite(t) and math.isfinite(v):
+                fw[w, W_TEMP] = v
+                iw[w, I_TEMP_SET] = 1
+                iw[w, I_DIRTY] = 1
+            e += 1
+            continue
         if kind != EV_MOTOR:
             return e, STOP_THERMAL, 0
         w = ev_slot[e]
@@ -1254,6 +1271,8 @@ def _fdi_kernel(e, n_ev, ev_kind, ev_slot, ev_t, ev_v, g, fw, iw, p, state, hist
         t_last = fw[w, W_T_LAST]
         if t < t_last - g[G_MAX_LATE]:
             return e, STOP_SAMPLE, 0
+        if rhc[w, 1] >= rbuf.shape[1]:
+            return e, STOP_FULL, 0
         n = iw[w, I_N]
         t0 = t if n == 0 else fw[w, W_T0]
         block_end = not (t - t0 < fw[w, W_BLOCK_END] or n + 1 < iw[w, I_BLOCK_MIN])

@@ -301,6 +301,10 @@ class _Rate:
             self.t_s = t_s
 
 
+#: the rings' first capacity (each grows as needed: RecentStore.reserve)
+RECENT_CAPACITY = 1024
+
+
 class RecentStore:
     """The wheels' recent samples ``(t, I, w)``, each wheel's a ring in one array row, oldest
     first: the batch kernel (:mod:`ground_station.fdi_batch`) appends and drops in the same
@@ -486,7 +490,7 @@ class RoverFdi:
         #: The four wheels' detectors: channels 0-3 of one bank (one set of arrays).
         self.bank = DetectorBank(self.config.detector, 0)
         #: The wheels' recent samples, in one array (rows in the order of WHEELS).
-        self.recent = RecentStore(len(WHEELS))
+        self.recent = RecentStore(len(WHEELS), RECENT_CAPACITY)
         self._wheels = {w: _Wheel(rover_id, w, self.config, self.sequence, self.bank,
                                   RecentSamples(self.recent, k))
                         for k, w in enumerate(WHEELS)}

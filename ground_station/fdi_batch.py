@@ -62,6 +62,8 @@ from ground_station.detector_bank import (
     I_N,
     I_QUIET,
     I_STEADY,
+    I_TEMP_KNOWN,
+    I_TEMP_SET,
     I_TICK_OK,
     N_FDI_G,
     N_FDI_I,
@@ -70,6 +72,7 @@ from ground_station.detector_bank import (
     STOP_BLOCK,
     STOP_END,
     STOP_ERROR,
+    STOP_FULL,
     STOP_SAMPLE,
     STOP_THERMAL,
     STOP_TICK,
@@ -92,13 +95,14 @@ from ground_station.detector_bank import (
     W_SW,
     W_T0,
     W_T_LAST,
+    W_TEMP,
     W_V,
     W_W,
     _fdi_kernel,
 )
 
 __all__ = ["EV_MOTOR", "EV_THERMAL", "EV_TICK", "STOP_AFTER_DETECTOR", "STOP_BLOCK", "STOP_END",
-           "STOP_ERROR", "STOP_SAMPLE", "STOP_THERMAL", "STOP_TICK", "FdiBatch"]
+           "STOP_ERROR", "STOP_FULL", "STOP_SAMPLE", "STOP_THERMAL", "STOP_TICK", "FdiBatch"]
 
 if TYPE_CHECKING:
     from ground_station.fdi import RoverFdi
@@ -189,7 +193,8 @@ class FdiBatch:
         iw[I_STEADY] = int(t_last is not None and not ws.silent and lost.quiet and short.quiet
                            and not ws.changed and not ws.tracker.samples
                            and (ws.nominal_run < self._hold_blocks or ws.assessment is None))
-        iw[I_FRAMES] = iw[I_QUIET] = iw[I_DIRTY] = iw[I_MOVED] = 0
+        iw[I_FRAMES] = iw[I_QUIET] = iw[I_DIRTY] = iw[I_MOVED] = iw[I_TEMP_SET] = 0
+        iw[I_TEMP_KNOWN] = int(ws.temperature_c is not None)
         iw[I_CHANNEL] = ws.detector.channel
         iw[I_N] = est._n
         iw[I_BLOCK_MIN] = est._block_min_samples
@@ -224,6 +229,10 @@ class FdiBatch:
         ws.lost.clock_s = fw[W_LOST_CLOCK]
         ws.short.clock_s = fw[W_SHORT_CLOCK]
         ws.corrupt.clock_s = fw[W_CORRUPT_CLOCK]
+        if iw[I_TEMP_SET]:
+            # (RoverFdi.on_temperature with the temperature known: MotorEstimator.set_temperature
+            # then only takes the value)
+            ws.temperature_c = ws.estimator._temperature_c = fw[W_TEMP]
         if iw[I_MOVED]:
             ws.t_last = fw[W_T_LAST]
             ws.values = (fw[W_I], fw[W_W], fw[W_V])
@@ -243,6 +252,7 @@ class FdiBatch:
             ws.ratio_sigma = None
             ws.pattern = ws.duty = None
         iw_row[I_FRAMES] = iw_row[I_QUIET] = iw_row[I_DIRTY] = iw_row[I_MOVED] = 0
+        iw_row[I_TEMP_SET] = 0
 
     def run(self, e: int, n_ev: int, events: tuple[Any, ...]) -> tuple[int, int, int]:
         ev_kind, _, ev_slot, ev_t, ev_v = events

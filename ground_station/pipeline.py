@@ -398,15 +398,17 @@ class MonitorPipeline:
 
     def _events(self, fb: Any, n_ev: int, events: tuple[Any, ...]) -> list[AlertRecord]:
         """The FDI's share of the front end's events, quiet ones in the kernel."""
-        from ground_station.detector_bank import _raise_for
-        from ground_station.fdi_batch import (
+        from ground_station.detector_bank import (
+            I_TEMP_KNOWN,
             STOP_AFTER_DETECTOR,
             STOP_BLOCK,
             STOP_END,
             STOP_ERROR,
+            STOP_FULL,
             STOP_SAMPLE,
             STOP_THERMAL,
             STOP_TICK,
+            _raise_for,
         )
 
         ev_kind, _, ev_slot, ev_t, ev_v = events
@@ -415,19 +417,21 @@ class MonitorPipeline:
         out: list[AlertRecord] = []
         n_alerts = 0
         e = 0
-        # Room for every event's sample in any wheel's ring (each event adds at most one,
-        # in the kernel or in Python), so the kernel never runs out.
-        fdi.recent.reserve(n_ev)
         while e < n_ev:
             e, why, outcome = fb.run(e, n_ev, events)
             if why == STOP_END:
                 break
+            if why == STOP_FULL:
+                fdi.recent.reserve(1)  # and the kernel goes on with the same event
+                continue
             slot = int(ev_slot[e])
             t_ev = float(ev_t[e])
             v0, v1, v2 = ev_v[e].tolist()
             alerts: list[AlertRecord] = []
             if why == STOP_THERMAL:
                 fdi.on_temperature(t_ev, slot - 3, v0)
+                fb.iw[slot - 4, I_TEMP_KNOWN] = int(fdi._wheels[slot - 3].temperature_c
+                                                    is not None)
             elif why == STOP_TICK:
                 fb.store()
                 alerts = fdi.on_tick(t_ev)

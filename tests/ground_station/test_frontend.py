@@ -258,3 +258,13 @@ def test_observers_see_a_batch_of_empty_frames_as_frame_by_frame() -> None:
     q = MonitorPipeline("rover1", observers=[seen[1].append])
     q.on_batch(batch_of(frames))
     assert seen[0] == seen[1] and p.summary_rows() == q.summary_rows()
+
+
+def test_rings_that_fill_up_grow_in_batches_as_frame_by_frame(
+        shorted: list[Frame], monkeypatch: pytest.MonkeyPatch) -> None:
+    """Rings of recent samples far smaller than a wheel keeps: the kernel stops where one is
+    full (STOP_FULL), the ring grows, and it goes on with the same event."""
+    import ground_station.fdi as fdi_module
+
+    monkeypatch.setattr(fdi_module, "RECENT_CAPACITY", 16)
+    assert_same(shorted, seed=3)
