@@ -123,7 +123,8 @@ TI_LAST_FRAME = 6  # the batch row of the last accepted frame, -1: from before t
 #: a slot's frame row kept from an earlier batch (BatchFrontEnd.carry), not yet stored
 CARRIED = -2
 TI_WHEEL_OK = 7  # the wheel's stream and conflict alarm are quiet
-N_TI = 8
+TI_MISSING = 8  # bit k: counter k was skipped lately (the stream track's ``missing``)
+N_TI = 9
 
 
 @_njit
@@ -209,6 +210,8 @@ def _steady_kernel(start, t, ident, simple, data, g, tf, ti, last_anomaly_t, slo
         # steady: commit (checker OK, stream accept, release the pending sample)
         ti[j, TI_LAST] = counter
         ti[j, TI_OK] += 1
+        # (StreamMonitor._accept: a counter one on skips none, and is no longer missing)
+        ti[j, TI_MISSING] &= ~(np.int64(1) << counter)
         tf[j, TF_TOKENS] = tokens
         tf[j, TF_TOKENS_T] = tokens_t
         if t_s > last_t:
@@ -331,8 +334,13 @@ class BatchFrontEnd:
         streams = self.streams
         return (streams._rate_hz, streams._motor_period_s, streams._time_scale)
 
-    def load_tracks(self) -> None:
-        """The checker's and stream judge's state of the slots; which slots are steady."""
+    def load_tracks(self, only: int | None = None) -> None:
+        """The checker's and stream judge's state of the slots; which slots are steady.
+
+        ``only``: the one slot whose frame the objects have just judged (a frame judges its
+        own identifier's checker and stream track, and its wheel's stream state); the other
+        slots' rows stand, but for their wheel's state (``TI_WHEEL_OK``), which is read for
+        every slot."""
         streams = self.streams
         checker_streams = self.checker._streams
         fdi = self.fdi
@@ -352,7 +360,11 @@ class BatchFrontEnd:
         # alone costs about as much as the whole row.)
         rows_f = self._rows_f
         rows_i = self._rows_i
+        if only is not None:
+            self.ti[:, TI_WHEEL_OK] = wheel_ok + wheel_ok  # (slots 0-3 and 4-7: wheels 1-4)
         for j, ident in enumerate(SLOT_IDS):
+            if only is not None and j != only:
+                continue
             track = streams._tracks[ident]
             cs = checker_streams[ident]
             thermal = j >= 4
@@ -361,7 +373,7 @@ class BatchFrontEnd:
             last = cs.last
             ready = (last is not None and cs.candidate is None and cs.run == 0
                      and track.last_counter == last and track.tokens is not None
-                     and track.first_t is not None and not track.missing
+                     and track.first_t is not None
                      and (thermal or rate_known or track.learnt_period_s is not None))
             if not ready:
                 row_i[TI_READY] = 0
@@ -378,6 +390,10 @@ class BatchFrontEnd:
             row_i[TI_RECEIVED] = row_i[TI_OK] = 0
             row_i[TI_PENDING] = int(pending is not None)
             row_i[TI_PEND_FRAME] = row_i[TI_LAST_FRAME] = -1
+            mask = 0
+            for k in track.missing:
+                mask |= 1 << k
+            row_i[TI_MISSING] = mask
             row_f = rows_f[j]
             row_f[TF_LAST_T] = track.last_t
             row_f[TF_TOKENS] = cast(float, track.tokens)
@@ -394,8 +410,12 @@ class BatchFrontEnd:
                     row_f[TF_PEND_0] = pending.current_a
                     row_f[TF_PEND_1] = pending.speed_rad_s
                     row_f[TF_PEND_2] = pending.voltage_v
-        self.tf[:] = rows_f
-        self.ti[:] = rows_i
+        if only is None:
+            self.tf[:] = rows_f
+            self.ti[:] = rows_i
+        else:
+            self.tf[only] = rows_f[only]
+            self.ti[only] = rows_i[only]
 
     def load_pipeline(self) -> None:
         p = self.p
@@ -437,6 +457,10 @@ class BatchFrontEnd:
             track.tokens_t = row_f[TF_TOKENS_T]
             track.expected = row_f[TF_EXPECTED]
             track.received += row_i[TI_RECEIVED]
+            if track.missing:
+                mask = row_i[TI_MISSING]
+                for k in [k for k in track.missing if not (mask >> k) & 1]:
+                    del track.missing[k]
             row = row_i[TI_LAST_FRAME]
             last_frame = self._carry_last[j] if row == CARRIED else data[row, :8]
             track.last_frame = last_frame.tobytes()

@@ -57,6 +57,9 @@ _BAD_FORMAT = Verdict.BAD_FORMAT
 _OK_POSITION = list(Verdict).index(Verdict.OK)
 #: the identifiers the batch front end judges (the wheels' MotorTelemetry and MotorThermal)
 _SLOT_IDS = frozenset(MOTOR_TELEMETRY_IDS) | frozenset(MOTOR_THERMAL_IDS)
+#: each one's slot in the front end's rows (its SLOT_IDS order)
+_SLOT_OF_ID = {ident: j for j, ident in
+               enumerate(tuple(MOTOR_TELEMETRY_IDS) + tuple(MOTOR_THERMAL_IDS))}
 
 
 #: below this many frames a batch's times are formatted one by one (np.unique costs more)
@@ -371,20 +374,29 @@ class MonitorPipeline:
                     before_fdi()
                 front.store_pipeline()
                 periods = front.period_key()
+                tick_before = self._next_tick_s
                 alerts = self.on_frame(float(raw_t[i]), int(ident[i]), batch.data[i, :int(
                     batch.length[i])].tobytes(), is_extended_id=bool(batch.is_extended_id[i]),
                     is_remote_frame=bool(batch.is_remote_frame[i]),
                     is_error_frame=bool(batch.is_error_frame[i]), is_fd=bool(batch.is_fd[i]))
                 if alerts:
                     out += alerts
-                if not wheel_frame and front.period_key() != periods:
-                    front.store_tracks(data, _OK_POSITION)
-                    wheel_frame = True
-                if wheel_frame:
+                if front.period_key() != periods:
+                    # (an EmulatorStatus frame moved every slot's period)
+                    if not wheel_frame:
+                        front.store_tracks(data, _OK_POSITION)
                     front.load_tracks()
+                elif wheel_frame:
+                    front.load_tracks(only=_SLOT_OF_ID[int(ident[i])])
                 front.load_pipeline()
                 if flags["touched"]:
-                    fb.load()  # the FDI's objects moved on
+                    # The FDI's objects moved on: a wheel's frame moves its own wheel and the
+                    # rover's clocks, unless it ticked the loss watch, which moves every wheel.
+                    if wheel_frame and self._next_tick_s == tick_before:
+                        fb.load_wheel(_SLOT_OF_ID[int(ident[i])] % 4)
+                        fb.load_global()
+                    else:
+                        fb.load()
                     flags["touched"] = False
                 row = stop + 1
         finally:
