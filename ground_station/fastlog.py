@@ -122,16 +122,22 @@ class FrameBatch:
     @classmethod
     def from_arrays(cls, t_s: npt.NDArray[np.float64], arbitration_id: npt.NDArray[np.int64],
                     data: npt.NDArray[np.uint8]) -> FrameBatch:
-        """Data frames of ``data.shape[1]`` bytes each (standard identifiers, no flags)."""
+        """Data frames of ``data.shape[1]`` bytes each (standard identifiers, no flags).
+
+        The flag, length and channel columns are shared and read-only (a fleet's small
+        batches: one allocation each instead of nine)."""
         n, width = data.shape
         false = np.zeros(n, dtype=bool)
+        true = np.ones(n, dtype=bool)
         lengths = np.full(n, width, dtype=np.int64)
+        channel = np.empty(n, dtype=object)
+        for column in (false, true, lengths, channel):
+            column.flags.writeable = False
         return cls(
             t_s=t_s, arbitration_id=arbitration_id, is_extended_id=false,
-            is_remote_frame=false.copy(), is_error_frame=false.copy(), is_fd=false.copy(),
-            is_rx=np.ones(n, dtype=bool), bitrate_switch=false.copy(),
-            error_state_indicator=false.copy(), dlc=lengths.copy(), length=lengths, data=data,
-            channel=np.empty(n, dtype=object))
+            is_remote_frame=false, is_error_frame=false, is_fd=false, is_rx=true,
+            bitrate_switch=false, error_state_indicator=false, dlc=lengths, length=lengths,
+            data=data, channel=channel)
 
     @classmethod
     def from_messages(cls, messages: list[Any]) -> FrameBatch:

@@ -264,7 +264,7 @@ class FleetRover:
             self.first_frame_t_s = float(t[0])
         self.last_frame_t_s = last
         out = self.pipeline.on_batch(FrameBatch.from_arrays(t, plain.arbitration_id, plain.data),
-                                     times_canonical=last < _CANONICAL_BELOW_S)
+                                     times_canonical=last < _CANONICAL_BELOW_S, plain=True)
         if self.first_rx_s is None:
             self.first_rx_s = now_s
         self.last_rx_s = now_s

@@ -62,8 +62,46 @@ _SLOT_OF_ID = {ident: j for j, ident in
                enumerate(tuple(MOTOR_TELEMETRY_IDS) + tuple(MOTOR_THERMAL_IDS))}
 
 
+_ALL_TRUE: dict[int, npt.NDArray[np.bool_]] = {}
+
+
+def _all_true(n: int) -> npt.NDArray[np.bool_]:
+    """A read-only array of ``n`` True (kept for the sizes of small batches)."""
+    out = _ALL_TRUE.get(n)
+    if out is None:
+        out = np.ones(n, dtype=bool)
+        out.flags.writeable = False
+        if n <= 4096:
+            _ALL_TRUE[n] = out
+    return out
+
+
 #: below this many frames a batch's times are formatted one by one (np.unique costs more)
 _SMALL_BATCH = 64
+
+
+_FDI_NAMES: list[tuple[Any, ...]] = []
+
+
+def _fdi_names() -> tuple[Any, ...]:
+    """The FDI kernel's codes MonitorPipeline._events reads (imported at first use: numba)."""
+    if not _FDI_NAMES:
+        from ground_station.detector_bank import (
+            I_TEMP_KNOWN,
+            STOP_AFTER_DETECTOR,
+            STOP_BLOCK,
+            STOP_END,
+            STOP_ERROR,
+            STOP_FULL,
+            STOP_SAMPLE,
+            STOP_THERMAL,
+            STOP_TICK,
+            _raise_for,
+        )
+
+        _FDI_NAMES.append((I_TEMP_KNOWN, STOP_AFTER_DETECTOR, STOP_BLOCK, STOP_END, STOP_ERROR,
+                           STOP_FULL, STOP_SAMPLE, STOP_THERMAL, STOP_TICK, _raise_for))
+    return _FDI_NAMES[0]
 
 
 def canonical_times(t_s: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -301,15 +339,17 @@ class MonitorPipeline:
                              is_remote_frame=msg.is_remote_frame,
                              is_error_frame=msg.is_error_frame, is_fd=msg.is_fd)
 
-    def on_batch(self, batch: FrameBatch, *, times_canonical: bool = False
-                 ) -> list[AlertRecord]:
+    def on_batch(self, batch: FrameBatch, *, times_canonical: bool = False,
+                 plain: bool = False) -> list[AlertRecord]:
         """Every frame of ``batch`` in order: the same alerts, counts and state as
         :meth:`on_frame` one frame at a time. The wheels' steady frames are judged by the
         compiled front end (:mod:`ground_station.frontend`), the rest by :meth:`on_frame`.
 
         ``times_canonical``: the caller knows every timestamp is already
         :func:`canonical_time_s` of itself (whole microseconds below 2**33 s, as a downlink
-        batch's are), so they are not rounded again."""
+        batch's are), so they are not rounded again. ``plain``: every frame is an 8-byte data
+        frame with a standard identifier and no flags (:meth:`FrameBatch.from_arrays
+        <ground_station.fastlog.FrameBatch.from_arrays>` of 8 columns)."""
         n = len(batch)
         if not n:
             return []
@@ -323,8 +363,12 @@ class MonitorPipeline:
         raw_t = batch.t_s
         t = raw_t if times_canonical else canonical_times(raw_t)
         ident = batch.arbitration_id
-        odd = batch.is_extended_id | batch.is_remote_frame | batch.is_error_frame | batch.is_fd
-        simple = ~odd & (batch.length == 8)
+        if plain:
+            simple = _all_true(n)
+        else:
+            odd = (batch.is_extended_id | batch.is_remote_frame | batch.is_error_frame
+                   | batch.is_fd)
+            simple = ~odd & (batch.length == 8)
         data = batch.data
         if data.shape[1] < 8:
             data = np.zeros((n, 8), dtype=np.uint8)
@@ -410,18 +454,8 @@ class MonitorPipeline:
 
     def _events(self, fb: Any, n_ev: int, events: tuple[Any, ...]) -> list[AlertRecord]:
         """The FDI's share of the front end's events, quiet ones in the kernel."""
-        from ground_station.detector_bank import (
-            I_TEMP_KNOWN,
-            STOP_AFTER_DETECTOR,
-            STOP_BLOCK,
-            STOP_END,
-            STOP_ERROR,
-            STOP_FULL,
-            STOP_SAMPLE,
-            STOP_THERMAL,
-            STOP_TICK,
-            _raise_for,
-        )
+        (I_TEMP_KNOWN, STOP_AFTER_DETECTOR, STOP_BLOCK, STOP_END, STOP_ERROR, STOP_FULL,
+         STOP_SAMPLE, STOP_THERMAL, STOP_TICK, _raise_for) = _fdi_names()
 
         ev_kind, _, ev_slot, ev_t, ev_v = events
         fdi = self._fdi
