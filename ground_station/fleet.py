@@ -20,7 +20,7 @@ monitor:
   vehicles on the same UDP port,
 * JSON lines (``--alerts``).
 
-The subscriber's channel is a ring of 16384 samples drained by the main loop (no project code
+The subscriber's channel is a ring of 65536 samples drained by the main loop (no project code
 in zenoh's threads); if the monitor falls behind by more than that, the oldest batches are
 dropped there and show up as lost batches (sequence gaps) in the rover's counters, never
 silently. The loss watch of silent rovers runs only when the loop has caught up with the
@@ -65,8 +65,9 @@ from protocols.keys import (
 )
 from protocols.zenoh_config import drain_queries, endpoint, undeclare_all
 
-#: samples the batch subscriber holds between two drains (about 5 s of 60 rovers)
-CHANNEL_CAPACITY = 16384
+#: samples the batch subscriber holds between two drains (about 5 s of 250 rovers: a monitor
+#: that starts, or takes rovers over, while many rovers publish catches up without losses)
+CHANNEL_CAPACITY = 65536
 #: batches handled per loop iteration at most before the outputs get a turn
 MAX_BATCHES_PER_ROUND = 512
 #: key expressions whose rover id is remembered (more are forgotten all at once)
