@@ -56,6 +56,23 @@ _TEMPLATE = re.compile(
 _EXACT_MAX = 2 ** 53
 
 
+_PLAIN_COLUMNS: dict[tuple[int, int], tuple[Any, ...]] = {}
+
+
+def _plain_columns(n: int, width: int) -> tuple[Any, ...]:
+    """Read-only ``(all False, all True, lengths, channels of None)`` of ``n`` frames of
+    ``width`` bytes (kept for small batches)."""
+    columns = _PLAIN_COLUMNS.get((n, width))
+    if columns is None:
+        columns = (np.zeros(n, dtype=bool), np.ones(n, dtype=bool),
+                   np.full(n, width, dtype=np.int64), np.empty(n, dtype=object))
+        for column in columns:
+            column.flags.writeable = False
+        if n <= 1024 and len(_PLAIN_COLUMNS) < 4096:
+            _PLAIN_COLUMNS[(n, width)] = columns
+    return columns
+
+
 @dataclass
 class FrameBatch:
     """Consecutive frames, one array element per frame (python-can's ``Message`` fields).
@@ -127,12 +144,7 @@ class FrameBatch:
         The flag, length and channel columns are shared and read-only (a fleet's small
         batches: one allocation each instead of nine)."""
         n, width = data.shape
-        false = np.zeros(n, dtype=bool)
-        true = np.ones(n, dtype=bool)
-        lengths = np.full(n, width, dtype=np.int64)
-        channel = np.empty(n, dtype=object)
-        for column in (false, true, lengths, channel):
-            column.flags.writeable = False
+        false, true, lengths, channel = _plain_columns(n, width)
         return cls(
             t_s=t_s, arbitration_id=arbitration_id, is_extended_id=false,
             is_remote_frame=false, is_error_frame=false, is_fd=false, is_rx=true,
