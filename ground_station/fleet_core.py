@@ -285,7 +285,7 @@ class FleetRover:
 
     @property
     def snapshot(self) -> RoverSnapshot:
-        return self.pipeline.fdi.snapshot()
+        return self.pipeline.snapshot()
 
 
 class EventKind(Enum):

@@ -33,7 +33,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ground_station.fastlog import FrameBatch
-from ground_station.fdi import FdiConfig, RoverFdi, WheelDiagnosis
+from ground_station.fdi import FdiConfig, RoverFdi, RoverSnapshot, WheelDiagnosis
 from protocols.alerts import AlertRecord
 from protocols.checker import FrameChecker, Verdict
 from protocols.stream import Plausibility, StreamConfig, StreamMonitor, StreamVerdict
@@ -179,6 +179,9 @@ class MonitorPipeline:
         # True when the batch kernels' arrays are ahead of the objects (after on_batch): the
         # objects are brought up to date the first time anything else uses them (_sync).
         self._ahead = False
+        # True when the arrays hold just what the objects hold (written by _sync for a reader
+        # that changes nothing, snapshot): the next batch need not read the objects again.
+        self._current = False
         self._front: Any = None  # the batch front end, made at the first batch
         self._fdi_batch: Any = None  # and the FDI's quiet path
         #: Called before on_frame hands the FDI a frame's news (batch mode: the FDI's quiet
@@ -189,24 +192,28 @@ class MonitorPipeline:
 
     @property
     def checker(self) -> FrameChecker:
+        self._current = False
         if self._ahead:
             self._sync()
         return self._checker
 
     @property
     def streams(self) -> StreamMonitor:
+        self._current = False
         if self._ahead:
             self._sync()
         return self._streams
 
     @property
     def fdi(self) -> RoverFdi:
+        self._current = False
         if self._ahead:
             self._sync()
         return self._fdi
 
     @property
     def counts(self) -> PipelineCounts:
+        self._current = False
         if self._ahead:
             self._sync()
         return self._counts
@@ -214,13 +221,25 @@ class MonitorPipeline:
     def _sync(self) -> None:
         """Write what the batch kernels did since the last batch into the objects."""
         self._ahead = False
+        self._current = False  # (whoever asked may change the objects: read them again)
         self._front.store_carried(_OK_POSITION)
         self._fdi_batch.store()
+
+    def snapshot(self) -> RoverSnapshot:
+        """:meth:`RoverFdi.snapshot <ground_station.fdi.RoverFdi.snapshot>`, which changes
+        nothing: after it the next batch goes on from the kernels' arrays as they are."""
+        current = self._ahead or self._current
+        if self._ahead:
+            self._sync()
+        snap = self._fdi.snapshot()
+        self._current = current
+        return snap
 
     def on_frame(self, t_s: float, arbitration_id: int, data: bytes | bytearray | memoryview,
                  *, is_extended_id: bool = False, is_remote_frame: bool = False,
                  is_error_frame: bool = False, is_fd: bool = False) -> list[AlertRecord]:
         """Check and use one received frame at telemetry time ``t_s``; return alert records."""
+        self._current = False  # (they change the objects)
         if self._ahead:
             self._sync()
         if type(t_s) is float and t_s == self._memo_raw_t_s and t_s != 0.0:
@@ -306,6 +325,7 @@ class MonitorPipeline:
 
         No frame check (that adapter did its own); the frame count is the adapter's to keep.
         """
+        self._current = False  # (they change the objects)
         if self._ahead:
             self._sync()
         t = canonical_time_s(t_s)
@@ -382,7 +402,8 @@ class MonitorPipeline:
         counts = self._counts
         # dirty: the kernel moved on from the FDI's objects; touched: Python is moving them
         ahead = self._ahead
-        self._ahead = False
+        current = self._current
+        self._ahead = self._current = False
         flags = {"dirty": ahead, "touched": False}
 
         def before_fdi() -> None:
@@ -392,9 +413,9 @@ class MonitorPipeline:
             flags["touched"] = True
 
         row = 0
-        if not ahead:
-            # (Else the arrays are where the last batch left them, and nothing has used the
-            # objects since: this batch goes on from there as if the two were one.)
+        if not (ahead or current):
+            # (Else the arrays are where the last batch left them, and nothing has changed
+            # the objects since: this batch goes on from there as if the two were one.)
             front.load()
             fb.load()
         self._before_fdi = before_fdi
@@ -528,6 +549,7 @@ class MonitorPipeline:
 
     def tick(self, t_s: float) -> list[AlertRecord]:
         """Advance the loss watch to ``t_s`` without a frame (live silence only)."""
+        self._current = False  # (they change the objects)
         if self._ahead:
             self._sync()
         t = canonical_time_s(t_s)

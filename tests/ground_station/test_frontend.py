@@ -118,6 +118,9 @@ def batched(frames: list[Frame], rng: random.Random) -> tuple[list[str], dict[st
                 # a reader between batches (a live view, a health publisher)
                 p.fdi.snapshot()
                 assert p.counts.frames == min(i + size, len(frames))
+            elif how < 0.6:
+                # the pipeline's own snapshot: the next batch goes on from the arrays
+                assert p.snapshot() == p.fdi.snapshot() if how < 0.4 else p.snapshot()
         i += size
     return [to_json(r) for r in out], state(p)
 
@@ -268,3 +271,33 @@ def test_rings_that_fill_up_grow_in_batches_as_frame_by_frame(
 
     monkeypatch.setattr(fdi_module, "RECENT_CAPACITY", 16)
     assert_same(shorted, seed=3)
+
+
+def test_frames_fed_one_by_one_after_a_snapshot_are_read_by_the_next_batch(
+        shorted: list[Frame]) -> None:
+    """A snapshot leaves the kernels' arrays as they are; frames the objects take after it
+    (on_frame, a silence tick) must be read back before the next batch."""
+    alerts, expected = one_by_one(shorted)
+    p = MonitorPipeline("rover1")
+    out = []
+    step = 700
+    for i in range(0, len(shorted), step):
+        part = shorted[i:i + step]
+        if (i // step) % 2:
+            p.snapshot()
+            # 16 telemetry frames of each wheel: each counter comes round to where the
+            # arrays left it, so only reading the objects again tells the batch they moved
+            seen = {ident: 0 for ident in range(0x201, 0x205)}
+            k = 0
+            while k < len(part) and min(seen.values()) < 16:
+                t, ident, data, _ = part[k]
+                if ident in seen:
+                    seen[ident] += 1
+                out += p.on_frame(t, ident, data)
+                k += 1
+            part = part[k:]
+        out += p.on_batch(batch_of(part))
+    got = state(p)
+    assert [to_json(r) for r in out] == alerts
+    for key in expected:
+        assert got[key] == expected[key], key
