@@ -27,7 +27,7 @@ import sys
 import time
 
 TEMPLATES = 8
-PERIOD_S = 0.02
+PERIOD_S = 0.02  # the uplink's default batch (--batch-ms)
 
 
 def render(seconds: float) -> list[list[bytes]]:
@@ -141,15 +141,19 @@ def run_size(n: int, seconds: float, slots: list[list[bytes]]) -> dict[str, floa
 
 
 def main(argv: list[str] | None = None) -> int:
+    global PERIOD_S  # (render and publish read it; the publisher is forked after it is set)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="10,40,80,100,120")
     parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--batch-ms", type=float, default=PERIOD_S * 1000,
+                        help="sender time per downlink batch (the uplink's --batch-ms)")
     args = parser.parse_args(argv)
+    PERIOD_S = args.batch_ms / 1000.0
     sizes = [int(s) for s in args.sizes.split(",")]
     t = time.perf_counter()
     slots = render(args.seconds)
-    print(f"rendered {TEMPLATES} rovers x {args.seconds:g} s in {time.perf_counter() - t:.1f} s",
-          flush=True)
+    print(f"rendered {TEMPLATES} rovers x {args.seconds:g} s in {time.perf_counter() - t:.1f} s"
+          f" ({args.batch_ms:g} ms batches)", flush=True)
     print(f"{'rovers':>6} {'frames/s':>9} {'sent':>8} {'processed':>9} {'lost':>5} "
           f"{'monitor CPU':>11} {'us/frame':>8} {'keeps up':>8}")
     for n in sizes:

@@ -131,8 +131,8 @@ class RoverOutputs:
             self._entities.append(self.queryable)
             urls = args.mavlink if args.mavlink else ["udpout:127.0.0.1:14550"]
             for url in urls:
-                if url in ("", "none"):
-                    continue
+                if url in ("", "none") or rover.sysid is None:
+                    continue  # (no MAVLink, or all 250 system ids taken: zenoh only)
                 from ground_station.mavlink_out import (
                     MavlinkOutput,
                     MavlinkReporter,
@@ -309,9 +309,13 @@ class FleetMonitor:
             rover = self.core.rovers[event.rover_id]
             self.outputs[event.rover_id] = RoverOutputs(rover, self.session, self.args)
         if not self.args.quiet:
+            rover_now = self.core.rovers.get(event.rover_id)
+            no_sysid = (event.kind is not EventKind.HANDED_OFF and rover_now is not None
+                        and rover_now.sysid is None)
             print(f"fleet: rover {event.rover_id} {event.kind.value}"
-                  + (f" (to {event.member})" if event.member else ""), file=sys.stderr,
-                  flush=True)
+                  + (f" (to {event.member})" if event.member else "")
+                  + (" (no MAVLink system id left: zenoh only)" if no_sysid else ""),
+                  file=sys.stderr, flush=True)
 
     def alert(self, record: AlertRecord) -> None:
         if self.file is not None:
@@ -467,7 +471,8 @@ class FleetView:
                 f"{'' if w.ratio is None else format(w.ratio, '.2f')}"
                 for w in snap.wheels if w.short_state in (AlertState.SUSPECTED,
                                                           AlertState.CONFIRMED)) or "-"
-            table.add_row(rover.rover_id, str(rover.sysid), health.value, wheels,
+            table.add_row(rover.rover_id, "-" if rover.sysid is None else str(rover.sysid),
+                          health.value, wheels,
                           f"{rover.silent_s(now):.1f}", str(rover.receiver.batches),
                           str(rover.receiver.lost_batches),
                           str(rover.receiver.uplink_dropped_batches))

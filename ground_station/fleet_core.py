@@ -20,7 +20,9 @@ that joined or left.
 
 MAVLink system ids (:func:`assign_sysid`): a rover id ending in a number 1-250 (``rover3``)
 gets that number, so every ground station and every restart give it the same id; other ids,
-or a number already taken, get the lowest free id from ``base`` up.
+or a number already taken, get the lowest free id from ``base`` up. MAVLink has 250 of them:
+further rovers are watched all the same (zenoh alerts and health), without a MAVLink vehicle
+(``sysid`` None, counted in ``FleetCounts.without_sysid``).
 """
 
 from __future__ import annotations
@@ -210,7 +212,8 @@ class FleetRover:
     """One watched rover: its pipeline, downlink accounting and receive-clock bookkeeping."""
 
     rover_id: str
-    sysid: int
+    #: its MAVLink system id, None once ids 1-250 are all taken (no MAVLink vehicle)
+    sysid: int | None
     pipeline: MonitorPipeline
     receiver: DownlinkReceiver = field(default_factory=DownlinkReceiver)
     first_rx_s: float | None = None
@@ -311,6 +314,8 @@ class FleetCounts:
     not_mine: int = 0
     undecodable: int = 0
     last_error: str | None = None
+    #: rovers watched without a MAVLink system id (more than 250)
+    without_sysid: int = 0
 
 
 class FleetCore:
@@ -392,8 +397,13 @@ class FleetCore:
         return out
 
     def _add(self, rover_id: str) -> FleetRover:
-        taken = {r.sysid for r in self.rovers.values()}
-        rover = FleetRover(rover_id, assign_sysid(rover_id, taken, self.sysid_base),
+        taken = {r.sysid for r in self.rovers.values() if r.sysid is not None}
+        try:
+            sysid: int | None = assign_sysid(rover_id, taken, self.sysid_base)
+        except ValueError:
+            sysid = None  # watched all the same, without a MAVLink vehicle of its own
+            self.counts.without_sysid += 1
+        rover = FleetRover(rover_id, sysid,
                            MonitorPipeline(rover_id, self.config))
         self.rovers[rover_id] = rover
         return rover

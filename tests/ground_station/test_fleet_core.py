@@ -219,3 +219,16 @@ def test_whole_microseconds_below_2_pow_33_s_are_canonical(t_us: int) -> None:
     from ground_station.pipeline import canonical_time_s
 
     assert canonical_time_s(t_us / 1e6) == t_us / 1e6
+
+
+def test_rovers_past_250_are_watched_without_a_mavlink_system_id() -> None:
+    """MAVLink has 250 system ids: the 251st rover is watched all the same (no exit)."""
+    core = FleetCore()
+    frame = Frame(1_800_000_000_000_000, 0x7FF, bytes(8))
+    for k in range(1, 253):
+        core.on_payload(f"r{k}", encode_batch(Batch(0, (frame,))), 0.0)
+    assert len(core.rovers) == 252
+    sysids = [r.sysid for r in core.rovers.values()]
+    assert sorted(s for s in sysids if s is not None) == list(range(1, 251))
+    assert sysids.count(None) == 2 and core.counts.without_sysid == 2
+    assert core.rovers["r252"].pipeline.counts.frames == 1
