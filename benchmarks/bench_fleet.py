@@ -25,13 +25,18 @@ import struct
 import subprocess
 import sys
 import time
+from typing import Any
 
 TEMPLATES = 8
 PERIOD_S = 0.02  # the uplink's default batch (--batch-ms)
 
 
-def render(seconds: float) -> list[list[bytes]]:
-    """Per template rover, the payload of every 20 ms batch (base time 0, seq 0)."""
+#: --latency: template rover 1 (so every 8th rover) gets a Model B 30 % short on wheel 1 here
+SHORT_AT_S = 4.0
+
+
+def render(seconds: float, short: bool = False) -> list[list[bytes]]:
+    """Per template rover, the payload of every batch (base time 0, seq 0)."""
     from emulator.fleet_runtime import FleetEmulatorCore, rover_ids
     from emulator.mission import resolve_mission
     from protocols.downlink import Batch, Frame, encode_batch
@@ -40,6 +45,8 @@ def render(seconds: float) -> list[list[bytes]]:
     slots: list[list[bytes]] = [[] for _ in range(TEMPLATES)]
     n_slots = int(round(seconds / PERIOD_S))
     for k in range(n_slots):
+        if short and abs(k * PERIOD_S - SHORT_AT_S) < PERIOD_S / 2:
+            core.core(core.ids[0]).inject(1, "B", 0.3)
         pairs = core.advance_to((k + 1) * PERIOD_S)
         per: dict[int, list[Frame]] = {i: [] for i in range(TEMPLATES)}
         for i, f in pairs:
@@ -83,6 +90,21 @@ def publish(port: int, n: int, slots: list[list[bytes]], start_wall: float,
     session.close()
 
 
+def listen_alerts(port: int, conn: Any, stop: Any) -> None:
+    """Every ``rover/*/alert`` sample with its receive time (wall clock), sent on ``conn``
+    once ``stop`` is set."""
+    from protocols.fleet_net import FleetNet, open_fleet_session
+
+    alerts: list[tuple[float, bytes]] = []
+    session = open_fleet_session(FleetNet(connect=(f"tcp/127.0.0.1:{port}",)), "alerts")
+    session.declare_subscriber("rover/*/alert", lambda sample: alerts.append(
+        (time.time(), sample.payload.to_bytes())))
+    stop.wait()
+    time.sleep(0.2)
+    conn.send(list(alerts))
+    session.close()
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -109,7 +131,8 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def run_size(n: int, seconds: float, slots: list[list[bytes]]) -> dict[str, float]:
+def run_size(n: int, seconds: float, slots: list[list[bytes]],
+             latency: bool = False) -> dict[str, float]:
     port = free_port()
     mon = subprocess.Popen([sys.executable, "-m", "rover_hil", "monitor", "--from", "zenoh",
                             "--zenoh-port", str(port), "--mavlink", "none"],
@@ -122,12 +145,32 @@ def run_size(n: int, seconds: float, slots: list[list[bytes]]) -> dict[str, floa
     pub = mp.get_context("fork").Process(target=publish,
                                          args=(port, n, slots, start_wall, sent))
     pub.start()
+    listener = None
+    if latency:
+        # (in a process of its own: a zenoh session in this one would hang the next fork)
+        parent_end, child_end = mp.get_context("fork").Pipe()
+        stop = mp.get_context("fork").Event()
+        listener = mp.get_context("fork").Process(target=listen_alerts,
+                                                  args=(port, child_end, stop))
+        listener.start()
     while time.time() < start_wall:
         time.sleep(0.001)
     cpu0, t0 = cpu_s(mon.pid), time.monotonic()
     pub.join(seconds + 60)
     time.sleep(2.0)  # let the monitor drain what is in flight
     cpu1, t1 = cpu_s(mon.pid), time.monotonic()
+    delays = []
+    if listener is not None:
+        from protocols.alerts import AlertKind, from_json
+
+        stop.set()
+        alerts = parent_end.recv()
+        listener.join(30)
+        for rx_s, payload in alerts:
+            record = from_json(payload)
+            if record.kind is AlertKind.SHORT_CIRCUIT:
+                # the record's time is its frame's (the sender's clock: this host's wall clock)
+                delays.append(rx_s - record.t)
     mon.send_signal(signal.SIGINT)
     _, err = mon.communicate(timeout=60)
     found = list(re.finditer(r"fleet: (\d+) rovers .*?; (\d+) frames, (\d+) batches, "
@@ -135,9 +178,18 @@ def run_size(n: int, seconds: float, slots: list[list[bytes]]) -> dict[str, floa
     m = found[-1] if found else None  # the final summary
     if m is None:
         raise SystemExit(f"no summary from the monitor:\n{err}")
-    return {"rovers": n, "seen": int(m.group(1)), "sent": int(sent.value),
-            "processed": int(m.group(2)), "lost_batches": int(m.group(4)),
-            "cpu": (cpu1 - cpu0) / (t1 - t0), "cpu_s": cpu1 - cpu0}
+    out: dict[str, float] = {
+        "rovers": n, "seen": int(m.group(1)), "sent": int(sent.value),
+        "processed": int(m.group(2)), "lost_batches": int(m.group(4)),
+        "cpu": (cpu1 - cpu0) / (t1 - t0), "cpu_s": cpu1 - cpu0}
+    if latency:
+        delays.sort()
+        out["alerts"] = len(delays)
+        if delays:
+            out["p50_ms"] = delays[len(delays) // 2] * 1e3
+            out["p99_ms"] = delays[min(len(delays) - 1, int(0.99 * len(delays)))] * 1e3
+            out["max_ms"] = delays[-1] * 1e3
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -147,22 +199,29 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--batch-ms", type=float, default=PERIOD_S * 1000,
                         help="sender time per downlink batch (the uplink's --batch-ms)")
+    parser.add_argument("--latency", action="store_true",
+                        help=f"every 8th rover gets a short at {SHORT_AT_S:g} s; report how "
+                             "long its alerts took from their frame to a zenoh subscriber")
     args = parser.parse_args(argv)
     PERIOD_S = args.batch_ms / 1000.0
     sizes = [int(s) for s in args.sizes.split(",")]
     t = time.perf_counter()
-    slots = render(args.seconds)
+    slots = render(args.seconds, short=args.latency)
     print(f"rendered {TEMPLATES} rovers x {args.seconds:g} s in {time.perf_counter() - t:.1f} s"
           f" ({args.batch_ms:g} ms batches)", flush=True)
     print(f"{'rovers':>6} {'frames/s':>9} {'sent':>8} {'processed':>9} {'lost':>5} "
           f"{'monitor CPU':>11} {'us/frame':>8} {'keeps up':>8}")
     for n in sizes:
-        r = run_size(n, args.seconds, slots)
+        r = run_size(n, args.seconds, slots, latency=args.latency)
         ok = r["processed"] == r["sent"] and r["lost_batches"] == 0 and r["seen"] == n
         print(f"{n:>6} {r['sent'] / args.seconds:>9.0f} {r['sent']:>8} {r['processed']:>9} "
               f"{r['lost_batches']:>5} {r['cpu'] * 100:>10.0f}% "
               f"{r['cpu_s'] / max(r['processed'], 1) * 1e6:>8.1f} {'yes' if ok else 'no':>8}",
               flush=True)
+        if args.latency:
+            print(f"       short-circuit alerts: {r['alerts']:.0f}"
+                  + (f", frame to subscriber p50 {r['p50_ms']:.0f} ms, p99 {r['p99_ms']:.0f} "
+                     f"ms, max {r['max_ms']:.0f} ms" if r["alerts"] else ""), flush=True)
     print("us/frame: monitor CPU seconds (all its threads, zenoh included) per frame "
           "processed; one core keeps up with about 1e6 / (us/frame x 420) rovers. 'monitor "
           "CPU' is its share of one core over the run: below 100 % while falling behind means "
