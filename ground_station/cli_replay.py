@@ -120,7 +120,7 @@ def replay(path: Path, rover_id: str = DEFAULT_ROVER_ID, progress: bool = False,
             for batch in frames:
                 alerts += pipeline.on_batch(batch)
                 if bar is not None:
-                    bar.advance(pipeline.counts.frames)
+                    bar.advance(pipeline.frames)
         else:
             frames = iter(log)
             for msg in frames:

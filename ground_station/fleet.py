@@ -77,6 +77,8 @@ DEFAULT_ALERT_HISTORY = 32
 #: MAVLink ticks and view refresh (wall s); health publications
 REPORT_PERIOD_S = 0.1
 HEALTH_PERIOD_S = 0.5
+#: the live table's refresh (wall s): it takes every rover's snapshot
+LIVE_PERIOD_S = 1.0
 
 
 def add_fleet_monitor_arguments(parser: argparse.ArgumentParser) -> None:
@@ -437,6 +439,7 @@ class FleetView:
         self.quiet = quiet
         self.live: Any = None
         self._last_line = 0.0
+        self._last_table = -math.inf
         if quiet:
             return
         from ground_station.live_view import start_live
@@ -447,10 +450,13 @@ class FleetView:
         if self.quiet:
             return
         core = monitor.core
-        if self.live is not None:
-            self.live.update(self._table(monitor))
-            return
         now = time.monotonic()
+        if self.live is not None:
+            # (Every rover's snapshot per refresh: at most LIVE_PERIOD_S, not at every report.)
+            if now - self._last_table >= LIVE_PERIOD_S:
+                self._last_table = now
+                self.live.update(self._table(monitor))
+            return
         if now - self._last_line >= 5.0:
             self._last_line = now
             print(summary_line(core), file=sys.stderr, flush=True)

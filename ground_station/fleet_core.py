@@ -425,7 +425,7 @@ class FleetCore:
         return counts
 
     def frames(self) -> int:
-        return sum(r.pipeline.counts.frames for r in self.rovers.values())
+        return sum(r.pipeline.frames for r in self.rovers.values())
 
 
 def silence_horizon_s(rover: FleetRover, now_s: float) -> float:

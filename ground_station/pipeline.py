@@ -218,6 +218,12 @@ class MonitorPipeline:
             self._sync()
         return self._counts
 
+    @property
+    def frames(self) -> int:
+        """Frames seen so far (``counts.frames``, which on_batch keeps up to date itself: no
+        sync, so a live view may read it every refresh)."""
+        return self._counts.frames
+
     def _sync(self) -> None:
         """Write what the batch kernels did since the last batch into the objects."""
         self._ahead = False

@@ -232,3 +232,17 @@ def test_rovers_past_250_are_watched_without_a_mavlink_system_id() -> None:
     assert sorted(s for s in sysids if s is not None) == list(range(1, 251))
     assert sysids.count(None) == 2 and core.counts.without_sysid == 2
     assert core.rovers["r252"].pipeline.counts.frames == 1
+
+
+def test_a_live_view_counting_frames_leaves_the_kernels_arrays_alone() -> None:
+    """FleetCore.frames (the live view's title, every refresh) reads the frame counts without
+    writing any rover's arrays into its objects."""
+    fleet = FleetEmulatorCore(rover_ids(2), resolve_mission("patrol"), seed=6)
+    core = FleetCore()
+    ups = [Uplink() for _ in range(2)]
+    _drive(fleet, core, ups, 1.0)
+    pipelines = [r.pipeline for r in core.rovers.values()]
+    assert all(p._ahead for p in pipelines)
+    frames = core.frames()
+    assert all(p._ahead for p in pipelines)  # nothing synced
+    assert frames == sum(p.counts.frames for p in pipelines) > 0
