@@ -35,8 +35,10 @@ PERIOD_S = 0.02  # the uplink's default batch (--batch-ms)
 SHORT_AT_S = 4.0
 
 
-def render(seconds: float, short: bool = False) -> list[list[bytes]]:
-    """Per template rover, the payload of every batch (base time 0, seq 0)."""
+def render(seconds: float, short_template: int | None = None,
+           short_at_s: float = SHORT_AT_S) -> list[list[bytes]]:
+    """Per template rover, the payload of every batch (base time 0, seq 0); template rover
+    ``short_template`` (if any) gets a Model B 30 % short on wheel 1 at ``short_at_s``."""
     from emulator.fleet_runtime import FleetEmulatorCore, rover_ids
     from emulator.mission import resolve_mission
     from protocols.downlink import Batch, Frame, encode_batch
@@ -45,8 +47,8 @@ def render(seconds: float, short: bool = False) -> list[list[bytes]]:
     slots: list[list[bytes]] = [[] for _ in range(TEMPLATES)]
     n_slots = int(round(seconds / PERIOD_S))
     for k in range(n_slots):
-        if short and abs(k * PERIOD_S - SHORT_AT_S) < PERIOD_S / 2:
-            core.core(core.ids[0]).inject(1, "B", 0.3)
+        if short_template is not None and abs(k * PERIOD_S - short_at_s) < PERIOD_S / 2:
+            core.core(core.ids[short_template]).inject(1, "B", 0.3)
         pairs = core.advance_to((k + 1) * PERIOD_S)
         per: dict[int, list[Frame]] = {i: [] for i in range(TEMPLATES)}
         for i, f in pairs:
@@ -206,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     PERIOD_S = args.batch_ms / 1000.0
     sizes = [int(s) for s in args.sizes.split(",")]
     t = time.perf_counter()
-    slots = render(args.seconds, short=args.latency)
+    slots = render(args.seconds, 0 if args.latency else None)
     print(f"rendered {TEMPLATES} rovers x {args.seconds:g} s in {time.perf_counter() - t:.1f} s"
           f" ({args.batch_ms:g} ms batches)", flush=True)
     print(f"{'rovers':>6} {'frames/s':>9} {'sent':>8} {'processed':>9} {'lost':>5} "

@@ -24,27 +24,6 @@ import tempfile
 import time
 from pathlib import Path
 
-TEMPLATES = 8
-PERIOD_S = 0.02
-
-
-def render(seconds: float, short_template: int, short_at_s: float) -> list[list[bytes]]:
-    from emulator.fleet_runtime import FleetEmulatorCore, rover_ids
-    from emulator.mission import resolve_mission
-    from protocols.downlink import Batch, Frame, encode_batch
-
-    core = FleetEmulatorCore(rover_ids(TEMPLATES), resolve_mission("patrol"), seed=0)
-    slots: list[list[bytes]] = [[] for _ in range(TEMPLATES)]
-    for k in range(int(round(seconds / PERIOD_S))):
-        if abs(k * PERIOD_S - short_at_s) < PERIOD_S / 2:
-            core.core(core.ids[short_template]).inject(1, "B", 0.3)
-        per: dict[int, list[Frame]] = {i: [] for i in range(TEMPLATES)}
-        for i, f in core.advance_to((k + 1) * PERIOD_S):
-            per[i].append(Frame(round(f.t_s * 1e6), f.arbitration_id, f.data))
-        for i in range(TEMPLATES):
-            slots[i].append(encode_batch(Batch(0, tuple(per[i]))))
-    return slots
-
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -58,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     import zenoh
 
     sys.path.insert(0, str(Path(__file__).parent))
-    from bench_fleet import free_port, publish, wait_listening
+    from bench_fleet import TEMPLATES, free_port, publish, render, wait_listening
 
     from ground_station.fleet_core import owner_of
     from protocols.alerts import AlertKind, AlertState, from_json

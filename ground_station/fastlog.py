@@ -35,6 +35,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from ground_station.lazy_jit import njit_at_first_use
+
 # python-can's canutils constants (can/io/canutils.py)
 CAN_ERR_FLAG = 0x20000000
 CAN_ERR_BUSERROR = 0x00000080
@@ -59,7 +61,7 @@ _EXACT_MAX = 2 ** 53
 _PLAIN_COLUMNS: dict[tuple[int, int], tuple[Any, ...]] = {}
 
 
-def _plain_columns(n: int, width: int) -> tuple[Any, ...]:
+def plain_columns(n: int, width: int) -> tuple[Any, ...]:
     """Read-only ``(all False, all True, lengths, channels of None)`` of ``n`` frames of
     ``width`` bytes (kept for small batches)."""
     columns = _PLAIN_COLUMNS.get((n, width))
@@ -144,7 +146,7 @@ class FrameBatch:
         The flag, length and channel columns are shared and read-only (a fleet's small
         batches: one allocation each instead of nine)."""
         n, width = data.shape
-        false, true, lengths, channel = _plain_columns(n, width)
+        false, true, lengths, channel = plain_columns(n, width)
         return cls(
             t_s=t_s, arbitration_id=arbitration_id, is_extended_id=false,
             is_remote_frame=false, is_error_frame=false, is_fd=false, is_rx=true,
@@ -498,13 +500,5 @@ def _walk_blf_py(data, stamp, tens, fields, payload):  # type: ignore[no-untyped
         pos = next_pos
 
 
-_walk_compiled: list[Any] = []
-
-
-def _walk_blf(data, stamp, tens, fields, payload):  # type: ignore[no-untyped-def]
-    """:func:`_walk_blf_py` compiled at its first use (numba is imported only then)."""
-    if not _walk_compiled:
-        from ground_station.detector_bank import _njit
-
-        _walk_compiled.append(_njit(_walk_blf_py))
-    return _walk_compiled[0](data, stamp, tens, fields, payload)
+#: (numba is imported only when a .blf is first read this way)
+_walk_blf = njit_at_first_use(_walk_blf_py)

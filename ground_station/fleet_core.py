@@ -33,13 +33,13 @@ import re
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from ground_station.fastlog import FrameBatch
 from ground_station.fdi import FdiConfig, RoverSnapshot
+from ground_station.lazy_jit import njit_at_first_use
 from ground_station.pipeline import MonitorPipeline
 from protocols.alerts import AlertRecord, AlertState
 from protocols.downlink import (
@@ -108,20 +108,6 @@ def decode_plain(payload: bytes) -> PlainBatch | None:
     return PlainBatch(seq, dropped_f, dropped_b, t_s, ident, data)
 
 
-_plain_compiled: list[Any] = []
-
-
-def _plain_kernel(buf, header_bytes, frame_bytes, count, base_us, t_s, ident,  # type: ignore[no-untyped-def]
-                  data):
-    """:func:`_plain_kernel_py` compiled at its first use (numba is imported only then: the
-    fleet core loads no I/O of its own)."""
-    if not _plain_compiled:
-        from ground_station.detector_bank import _njit
-
-        _plain_compiled.append(_njit(_plain_kernel_py))
-    return _plain_compiled[0](buf, header_bytes, frame_bytes, count, base_us, t_s, ident, data)
-
-
 def _plain_kernel_py(buf, header_bytes, frame_bytes, count, base_us, t_s, ident,  # type: ignore[no-untyped-def]
                      data):
     """decode_plain's frames (False at the first that is not plain)."""
@@ -141,6 +127,10 @@ def _plain_kernel_py(buf, header_bytes, frame_bytes, count, base_us, t_s, ident,
         for b in range(8):
             data[k, b] = buf[at + 9 + b]
     return True
+
+
+#: (the fleet core imports no numba, nor the I/O it brings, until a batch is decoded)
+_plain_kernel = njit_at_first_use(_plain_kernel_py)
 
 
 def rendezvous_score(member: str, rover_id: str) -> int:

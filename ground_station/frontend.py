@@ -251,18 +251,16 @@ def _steady_kernel(start, t, ident, simple, data, g, tf, ti, last_anomaly_t, slo
 
 
 @_njit
-def _carry_kernel(ti, data, carry_last, carry_pend):
-    """BatchFrontEnd.carry: copy the rows the slots point at, and mark them CARRIED."""
+def _carry_kernel(ti, data, carried):
+    """BatchFrontEnd.carry: copy the rows the slots point at, and mark them CARRIED. (A slot's
+    pending sample is the frame it accepted last: the kernel points both at the same row.)"""
     for j in range(ti.shape[0]):
         row = ti[j, TI_LAST_FRAME]
         if row >= 0:
             for b in range(8):
-                carry_last[j, b] = data[row, b]
+                carried[j, b] = data[row, b]
             ti[j, TI_LAST_FRAME] = CARRIED
-        row = ti[j, TI_PEND_FRAME]
-        if row >= 0:
-            for b in range(8):
-                carry_pend[j, b] = data[row, b]
+        if ti[j, TI_PEND_FRAME] >= 0:
             ti[j, TI_PEND_FRAME] = CARRIED
 
 
@@ -314,8 +312,7 @@ class BatchFrontEnd:
         self._rows_f: list[list[float]] = [[0.0] * N_TF for _ in range(N_SLOTS)]
         self._rows_i: list[list[int]] = [[0] * N_TI for _ in range(N_SLOTS)]
         # the frames of the slots' rows that are CARRIED (see carry)
-        self._carry_last = np.zeros((N_SLOTS, 8), dtype=np.uint8)
-        self._carry_pend = np.zeros((N_SLOTS, 8), dtype=np.uint8)
+        self._carried = np.zeros((N_SLOTS, 8), dtype=np.uint8)
 
     # -- state in and out ----------------------------------------------------------------
 
@@ -324,10 +321,10 @@ class BatchFrontEnd:
         self.load_tracks()
         self.load_pipeline()
 
-    def store(self, data: npt.NDArray[np.uint8], ok_position: int) -> None:
-        """Write what the kernel did back into the objects."""
-        self.store_tracks(data, ok_position)
-        self.store_pipeline()
+    @staticmethod
+    def slot_of(ident: int) -> int:
+        """The slot of a wheel's MotorTelemetry or MotorThermal identifier."""
+        return int(_SLOT_OF[ident])
 
     def period_key(self) -> tuple[Any, ...]:
         """What the slots' periods follow (EmulatorStatus frames move it)."""
@@ -427,11 +424,11 @@ class BatchFrontEnd:
     def carry(self, data: npt.NDArray[np.uint8]) -> None:
         """Keep the batch rows the slots' state points at (the last accepted frame, the
         pending sample's): the next batch goes on from these arrays, and its rows are others."""
-        _carry_kernel(self.ti, data, self._carry_last, self._carry_pend)
+        _carry_kernel(self.ti, data, self._carried)
 
     def store_carried(self, ok_position: int) -> None:
         """:meth:`store_tracks` after :meth:`carry` (every row in hand is a carried one)."""
-        self.store_tracks(self._carry_last, ok_position)
+        self.store_tracks(self._carried, ok_position)
 
     def store_tracks(self, data: npt.NDArray[np.uint8], ok_position: int) -> None:
         ti = self.ti
@@ -462,11 +459,11 @@ class BatchFrontEnd:
                 for k in [k for k in track.missing if not (mask >> k) & 1]:
                     del track.missing[k]
             row = row_i[TI_LAST_FRAME]
-            last_frame = self._carry_last[j] if row == CARRIED else data[row, :8]
+            last_frame = self._carried[j] if row == CARRIED else data[row, :8]
             track.last_frame = last_frame.tobytes()
             row = row_i[TI_PEND_FRAME]
             if row != -1:
-                pending = self._carry_pend[j] if row == CARRIED else data[row, :8]
+                pending = self._carried[j] if row == CARRIED else data[row, :8]
                 track.pending = cast("MotorSample | ThermalSample",
                                      cs.decode(pending.tobytes()))
                 track.pending_t = row_f[TF_PEND_T]

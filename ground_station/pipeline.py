@@ -23,6 +23,7 @@ sample, the wheel's fresh detector verdict, the alerts). They must not raise.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -32,7 +33,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ground_station.fastlog import FrameBatch
+from ground_station.fastlog import FrameBatch, plain_columns
 from ground_station.fdi import FdiConfig, RoverFdi, RoverSnapshot, WheelDiagnosis
 from protocols.alerts import AlertRecord
 from protocols.checker import FrameChecker, Verdict
@@ -57,51 +58,19 @@ _BAD_FORMAT = Verdict.BAD_FORMAT
 _OK_POSITION = list(Verdict).index(Verdict.OK)
 #: the identifiers the batch front end judges (the wheels' MotorTelemetry and MotorThermal)
 _SLOT_IDS = frozenset(MOTOR_TELEMETRY_IDS) | frozenset(MOTOR_THERMAL_IDS)
-#: each one's slot in the front end's rows (its SLOT_IDS order)
-_SLOT_OF_ID = {ident: j for j, ident in
-               enumerate(tuple(MOTOR_TELEMETRY_IDS) + tuple(MOTOR_THERMAL_IDS))}
-
-
-_ALL_TRUE: dict[int, npt.NDArray[np.bool_]] = {}
-
-
-def _all_true(n: int) -> npt.NDArray[np.bool_]:
-    """A read-only array of ``n`` True (kept for the sizes of small batches)."""
-    out = _ALL_TRUE.get(n)
-    if out is None:
-        out = np.ones(n, dtype=bool)
-        out.flags.writeable = False
-        if n <= 4096:
-            _ALL_TRUE[n] = out
-    return out
 
 
 #: below this many frames a batch's times are formatted one by one (np.unique costs more)
 _SMALL_BATCH = 64
 
 
-_FDI_NAMES: list[tuple[Any, ...]] = []
-
-
+@functools.cache
 def _fdi_names() -> tuple[Any, ...]:
     """The FDI kernel's codes MonitorPipeline._events reads (imported at first use: numba)."""
-    if not _FDI_NAMES:
-        from ground_station.detector_bank import (
-            I_TEMP_KNOWN,
-            STOP_AFTER_DETECTOR,
-            STOP_BLOCK,
-            STOP_END,
-            STOP_ERROR,
-            STOP_FULL,
-            STOP_SAMPLE,
-            STOP_THERMAL,
-            STOP_TICK,
-            _raise_for,
-        )
+    from ground_station import detector_bank as k
 
-        _FDI_NAMES.append((I_TEMP_KNOWN, STOP_AFTER_DETECTOR, STOP_BLOCK, STOP_END, STOP_ERROR,
-                           STOP_FULL, STOP_SAMPLE, STOP_THERMAL, STOP_TICK, _raise_for))
-    return _FDI_NAMES[0]
+    return (k.I_TEMP_KNOWN, k.STOP_AFTER_DETECTOR, k.STOP_BLOCK, k.STOP_END, k.STOP_ERROR,
+            k.STOP_FULL, k.STOP_SAMPLE, k.STOP_THERMAL, k.STOP_TICK, k._raise_for)
 
 
 def canonical_times(t_s: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -192,30 +161,22 @@ class MonitorPipeline:
 
     @property
     def checker(self) -> FrameChecker:
-        self._current = False
-        if self._ahead:
-            self._sync()
+        self._hand_over()
         return self._checker
 
     @property
     def streams(self) -> StreamMonitor:
-        self._current = False
-        if self._ahead:
-            self._sync()
+        self._hand_over()
         return self._streams
 
     @property
     def fdi(self) -> RoverFdi:
-        self._current = False
-        if self._ahead:
-            self._sync()
+        self._hand_over()
         return self._fdi
 
     @property
     def counts(self) -> PipelineCounts:
-        self._current = False
-        if self._ahead:
-            self._sync()
+        self._hand_over()
         return self._counts
 
     @property
@@ -224,10 +185,16 @@ class MonitorPipeline:
         sync, so a live view may read it every refresh)."""
         return self._counts.frames
 
+    def _hand_over(self) -> None:
+        """The objects up to date, for a user who may change them (the next batch reads them
+        again)."""
+        self._current = False
+        if self._ahead:
+            self._sync()
+
     def _sync(self) -> None:
         """Write what the batch kernels did since the last batch into the objects."""
         self._ahead = False
-        self._current = False  # (whoever asked may change the objects: read them again)
         self._front.store_carried(_OK_POSITION)
         self._fdi_batch.store()
 
@@ -245,9 +212,7 @@ class MonitorPipeline:
                  *, is_extended_id: bool = False, is_remote_frame: bool = False,
                  is_error_frame: bool = False, is_fd: bool = False) -> list[AlertRecord]:
         """Check and use one received frame at telemetry time ``t_s``; return alert records."""
-        self._current = False  # (they change the objects)
-        if self._ahead:
-            self._sync()
+        self._hand_over()  # (they change the objects)
         if type(t_s) is float and t_s == self._memo_raw_t_s and t_s != 0.0:
             # The frames of one cycle often share a timestamp: its rounding is reused. (Two
             # equal floats are the same number, so round the same, but for 0.0 == -0.0; other
@@ -331,9 +296,7 @@ class MonitorPipeline:
 
         No frame check (that adapter did its own); the frame count is the adapter's to keep.
         """
-        self._current = False  # (they change the objects)
-        if self._ahead:
-            self._sync()
+        self._hand_over()  # (they change the objects)
         t = canonical_time_s(t_s)
         out: list[AlertRecord] = []
         if isinstance(sample, MotorSample):
@@ -390,7 +353,7 @@ class MonitorPipeline:
         t = raw_t if times_canonical else canonical_times(raw_t)
         ident = batch.arbitration_id
         if plain:
-            simple = _all_true(n)
+            simple = plain_columns(n, 8)[1]  # (all True)
         else:
             odd = (batch.is_extended_id | batch.is_remote_frame | batch.is_error_frame
                    | batch.is_fd)
@@ -458,13 +421,13 @@ class MonitorPipeline:
                         front.store_tracks(data, _OK_POSITION)
                     front.load_tracks()
                 elif wheel_frame:
-                    front.load_tracks(only=_SLOT_OF_ID[int(ident[i])])
+                    front.load_tracks(only=front.slot_of(int(ident[i])))
                 front.load_pipeline()
                 if flags["touched"]:
                     # The FDI's objects moved on: a wheel's frame moves its own wheel and the
                     # rover's clocks, unless it ticked the loss watch, which moves every wheel.
                     if wheel_frame and self._next_tick_s == tick_before:
-                        fb.load_wheel(_SLOT_OF_ID[int(ident[i])] % 4)
+                        fb.load_wheel(front.slot_of(int(ident[i])) % 4)
                         fb.load_global()
                     else:
                         fb.load()
@@ -555,9 +518,7 @@ class MonitorPipeline:
 
     def tick(self, t_s: float) -> list[AlertRecord]:
         """Advance the loss watch to ``t_s`` without a frame (live silence only)."""
-        self._current = False  # (they change the objects)
-        if self._ahead:
-            self._sync()
+        self._hand_over()  # (they change the objects)
         t = canonical_time_s(t_s)
         out = self._fdi.on_tick(t)
         self._counts.alerts += len(out)
