@@ -23,12 +23,11 @@ from pathlib import Path
 import pytest
 
 from protocols.alerts import AlertKind, AlertState, from_json
-from tests.integration.conftest import wait_for
+from tests.integration.conftest import free_tcp_port, wait_for
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 PORT = 7452
-CONTROL_PORT = 7450
 #: emulator <-> router and monitor <-> router links, /30 each
 LINKS = (("e", "198.18.0.1", "r", "198.18.0.2"), ("m", "198.18.0.5", "r", "198.18.0.6"))
 
@@ -158,6 +157,10 @@ sys.exit(0 if ok else 1)
 def test_a_short_on_rover_3_is_confirmed_across_namespaces(netns: Namespaces,
                                                            tmp_path: Path) -> None:
     alerts = tmp_path / "alerts.jsonl"
+    # the namespaces' loopbacks are their own, but the emulator's session credential is a file
+    # named by its control port, and files are shared with the host: a port free on the host
+    # keeps an emulator running there (the demo's, on 7450) from answering for ours
+    control_port = free_tcp_port()
     router_eps = [f"tcp/{LINKS[0][3]}:{PORT}", f"tcp/{LINKS[1][3]}:{PORT}"]
     before = netns.settled_counters()
     procs = [
@@ -167,7 +170,7 @@ def test_a_short_on_rover_3_is_confirmed_across_namespaces(netns: Namespaces,
                     "--zenoh-connect", router_eps[1], "--mavlink", "none", "--alerts",
                     str(alerts), "--quiet"),
         netns.popen("e", "emulate", "--rovers", "3", "--zenoh-listen",
-                    f"tcp/127.0.0.1:{CONTROL_PORT}", "--zenoh-connect", router_eps[0],
+                    f"tcp/127.0.0.1:{control_port}", "--zenoh-connect", router_eps[0],
                     "--quiet", "--seed", "6"),
     ]
     try:
@@ -178,7 +181,7 @@ def test_a_short_on_rover_3_is_confirmed_across_namespaces(netns: Namespaces,
         inject = subprocess.run(["ip", "netns", "exec", netns.names["e"], sys.executable, "-m",
                                  "rover_hil", "inject", "--rover", "rover3", "--wheel", "3",
                                  "--model", "B", "--ratio", "0.3", "--zenoh-port",
-                                 str(CONTROL_PORT)], capture_output=True, text=True, timeout=20)
+                                 str(control_port)], capture_output=True, text=True, timeout=20)
         assert inject.returncode == 0, inject.stderr
 
         def confirmed() -> bool:
