@@ -134,10 +134,11 @@ def cpu_s(pid: int) -> float:
 
 
 def run_size(n: int, seconds: float, slots: list[list[bytes]],
-             latency: bool = False) -> dict[str, float]:
+             latency: bool = False, alerts_path: str | None = None) -> dict[str, float]:
     port = free_port()
+    extra = [] if alerts_path is None else ["--alerts", f"{alerts_path}.{n}"]
     mon = subprocess.Popen([sys.executable, "-m", "rover_hil", "monitor", "--from", "zenoh",
-                            "--zenoh-port", str(port), "--mavlink", "none"],
+                            "--zenoh-port", str(port), "--mavlink", "none", *extra],
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
     wait_listening(port, mon)  # the monitor imports, loads its kernels, opens its session
@@ -204,6 +205,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--latency", action="store_true",
                         help=f"every 8th rover gets a short at {SHORT_AT_S:g} s; report how "
                              "long its alerts took from their frame to a zenoh subscriber")
+    parser.add_argument("--alerts", metavar="PREFIX",
+                        help="the monitor's alert records to PREFIX.<rovers> (what it raised)")
     args = parser.parse_args(argv)
     PERIOD_S = args.batch_ms / 1000.0
     sizes = [int(s) for s in args.sizes.split(",")]
@@ -214,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'rovers':>6} {'frames/s':>9} {'sent':>8} {'processed':>9} {'lost':>5} "
           f"{'monitor CPU':>11} {'us/frame':>8} {'keeps up':>8}")
     for n in sizes:
-        r = run_size(n, args.seconds, slots, latency=args.latency)
+        r = run_size(n, args.seconds, slots, latency=args.latency, alerts_path=args.alerts)
         ok = r["processed"] == r["sent"] and r["lost_batches"] == 0 and r["seen"] == n
         print(f"{n:>6} {r['sent'] / args.seconds:>9.0f} {r['sent']:>8} {r['processed']:>9} "
               f"{r['lost_batches']:>5} {r['cpu'] * 100:>10.0f}% "

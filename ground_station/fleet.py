@@ -201,6 +201,7 @@ class FleetMonitor:
         self._members: set[str] = set()
         self.events: list[FleetEvent] = []
         self._rover_of: dict[str, str | None] = {}  # key expression -> rover id (or None)
+        self.drained_s: float | None = None
         self._closed = False
         try:
             if args.alerts == "-":
@@ -247,11 +248,17 @@ class FleetMonitor:
                 self._event(event)
 
     def poll_batches(self, now_s: float) -> int:
-        """Feed the waiting batches to the core; return how many."""
+        """Feed the waiting batches to the core, each rover's together; return how many.
+
+        If the channel was emptied, :attr:`drained_s` is when (the clock of ``now_s``, read
+        before the batches are handled), else ``None``."""
         n = 0
+        waiting: dict[str, list[bytes]] = {}
+        self.drained_s = None
         while n < MAX_BATCHES_PER_ROUND:
             sample = self.sub.try_recv()
             if sample is None:
+                self.drained_s = time.monotonic()
                 break
             n += 1
             key = str(sample.key_expr)
@@ -263,7 +270,14 @@ class FleetMonitor:
                 self._rover_of[key] = rover_id
             if rover_id is None:
                 continue
-            records, events = self.core.on_payload(rover_id, sample.payload.to_bytes(), now_s)
+            payload = sample.payload.to_bytes()
+            got = waiting.get(rover_id)
+            if got is None:
+                waiting[rover_id] = [payload]
+            else:
+                got.append(payload)
+        for rover_id, payloads in waiting.items():
+            records, events = self.core.on_payloads(rover_id, payloads, now_s)
             for event in events:
                 self._event(event)
             for record in records:
@@ -392,9 +406,11 @@ def run_fleet(args: argparse.Namespace) -> int:
             monitor.poll_members()
             n = monitor.poll_batches(time.monotonic())
             now = time.monotonic()
-            if n < MAX_BATCHES_PER_ROUND:
-                # caught up with the channel: a rover without a batch now is really silent
-                monitor.tick(now)
+            if monitor.drained_s is not None:
+                # The channel was empty then: a rover without a batch by then was silent. (Not
+                # now: what arrived while the batches were handled is still waiting, and a
+                # round of many rovers' first batches takes longer than the silence allowed.)
+                monitor.tick(monitor.drained_s)
             if now >= next_report:
                 next_report = now + REPORT_PERIOD_S
                 health = now >= next_health

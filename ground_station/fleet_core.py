@@ -30,7 +30,7 @@ from __future__ import annotations
 import hashlib
 import math
 import re
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -247,16 +247,28 @@ class FleetRover:
 
     def on_plain(self, plain: PlainBatch, now_s: float) -> list[AlertRecord]:
         """:meth:`on_batch` of a batch :func:`decode_plain` read (the same records)."""
-        self.receiver.on_header(plain.seq, len(plain.t_s), plain.dropped_frames,
-                                plain.dropped_batches)
-        t = np.maximum.accumulate(plain.t_s)  # never backwards, as on the bus
+        return self.on_plains((plain,), now_s)
+
+    def on_plains(self, plains: Sequence[PlainBatch], now_s: float) -> list[AlertRecord]:
+        """:meth:`on_plain` of each of consecutive batches, in one pipeline call (the same
+        records: the pipeline's alerts do not depend on where its batches end)."""
+        for plain in plains:
+            self.receiver.on_header(plain.seq, len(plain.t_s), plain.dropped_frames,
+                                    plain.dropped_batches)
+        if len(plains) == 1:
+            t_in, ident, data = plains[0].t_s, plains[0].arbitration_id, plains[0].data
+        else:
+            t_in = np.concatenate([p.t_s for p in plains])
+            ident = np.concatenate([p.arbitration_id for p in plains])
+            data = np.concatenate([p.data for p in plains])
+        t = np.maximum.accumulate(t_in)  # never backwards, as on the bus
         if self.last_frame_t_s is not None:
             t = np.maximum(t, self.last_frame_t_s)
         last = float(t[-1])
         if self.first_frame_t_s is None:
             self.first_frame_t_s = float(t[0])
         self.last_frame_t_s = last
-        out = self.pipeline.on_batch(FrameBatch.from_arrays(t, plain.arbitration_id, plain.data),
+        out = self.pipeline.on_batch(FrameBatch.from_arrays(t, ident, data),
                                      times_canonical=last < _CANONICAL_BELOW_S, plain=True)
         if self.first_rx_s is None:
             self.first_rx_s = now_s
@@ -348,36 +360,57 @@ class FleetCore:
     def on_payload(self, rover_id: str, payload: bytes, now_s: float
                    ) -> tuple[list[AlertRecord], list[FleetEvent]]:
         """One sample of ``rover/<rover_id>/can`` received at ``now_s``."""
-        self.counts.batches += 1
+        return self.on_payloads(rover_id, (payload,), now_s)
+
+    def on_payloads(self, rover_id: str, payloads: Sequence[bytes], now_s: float
+                    ) -> tuple[list[AlertRecord], list[FleetEvent]]:
+        """Consecutive samples of ``rover/<rover_id>/can``, in the order they arrived, all
+        received by ``now_s``: the records and events of :meth:`on_payload` of each in turn.
+
+        Consecutive plain batches go to the pipeline as one (:meth:`FleetRover.on_plains`).
+        Its alerts do not depend on where batches begin and end, and a call costs about ten
+        frames' work whatever its size, so a monitor that has fallen behind, and finds several
+        batches of a rover waiting, catches up at a lower cost per frame."""
+        self.counts.batches += len(payloads)
         if not self.owns(rover_id):
-            self.counts.not_mine += 1
+            self.counts.not_mine += len(payloads)
             self._seen.add(rover_id)
             return [], []
-        plain = decode_plain(payload)
-        decoded = None
-        if plain is None:
-            try:
-                decoded = decode_batch(payload)
-            except DownlinkError as exc:
-                self.counts.undecodable += 1
-                self.counts.last_error = f"rover {rover_id}: {exc}"
-                rover = self.rovers.get(rover_id)
-                if rover is not None:
-                    rover.bad_batches += 1
-                    rover.last_error = str(exc)
-                return [], []
+        records: list[AlertRecord] = []
         events: list[FleetEvent] = []
+        plains: list[PlainBatch] = []
         rover = self.rovers.get(rover_id)
-        if rover is None:
-            rover = self._add(rover_id)
-            kind = EventKind.TAKEN_OVER if rover_id in self._seen else EventKind.NEW
-            events.append(FleetEvent(kind, rover_id, None))
-            self._handed.pop(rover_id, None)
-            self._seen.add(rover_id)
-        if decoded is None:
-            assert plain is not None
-            return rover.on_plain(plain, now_s), events
-        return rover.on_batch(decoded, now_s), events
+        for payload in payloads:
+            plain = decode_plain(payload)
+            decoded = None
+            if plain is None:
+                try:
+                    decoded = decode_batch(payload)
+                except DownlinkError as exc:
+                    self.counts.undecodable += 1
+                    self.counts.last_error = f"rover {rover_id}: {exc}"
+                    if rover is not None:
+                        rover.bad_batches += 1
+                        rover.last_error = str(exc)
+                    continue
+            if rover is None:
+                rover = self._add(rover_id)
+                kind = EventKind.TAKEN_OVER if rover_id in self._seen else EventKind.NEW
+                events.append(FleetEvent(kind, rover_id, None))
+                self._handed.pop(rover_id, None)
+                self._seen.add(rover_id)
+            if decoded is None:
+                assert plain is not None
+                plains.append(plain)
+                continue
+            if plains:
+                records += rover.on_plains(plains, now_s)
+                plains = []
+            records += rover.on_batch(decoded, now_s)
+        if plains:
+            assert rover is not None
+            records += rover.on_plains(plains, now_s)
+        return records, events
 
     def tick(self, now_s: float) -> list[AlertRecord]:
         """Loss watch of every silent rover (receive clock ``now_s``)."""

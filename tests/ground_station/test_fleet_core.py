@@ -246,3 +246,63 @@ def test_a_live_view_counting_frames_leaves_the_kernels_arrays_alone() -> None:
     frames = core.frames()
     assert all(p._ahead for p in pipelines)  # nothing synced
     assert frames == sum(p.counts.frames for p in pipelines) > 0
+
+
+def test_batches_waiting_together_give_what_they_give_one_by_one() -> None:
+    """A rover's batches handed over several at a time (``on_payloads``, as by a monitor that
+    finds them waiting) and the same batches one at a time: the same records, counts and
+    state. Among them a short, a batch that is not plain, an undecodable one, a lost one and
+    one whose clock steps back."""
+    fleet = FleetEmulatorCore(rover_ids(2), resolve_mission("patrol"), seed=7)
+    ups = [Uplink() for _ in range(2)]
+    sent: list[tuple[str, bytes, float]] = []
+    while fleet.t_s < 4.0 - 1e-9:
+        if abs(fleet.t_s - 2.6) < 1e-9:
+            fleet.core("rover2").inject(1, "B", 0.3)
+        per: dict[int, list[Frame]] = {}
+        for k, f in fleet.advance_to(fleet.t_s + 0.02):
+            per.setdefault(k, []).append(Frame(round((T0_S + f.t_s) * 1e6), f.arbitration_id,
+                                               f.data))
+        for k, frames in sorted(per.items()):
+            if k == 0 and abs(fleet.t_s - 3.0) < 1e-9:
+                frames.append(Frame(frames[-1].t_us, 0x1ABCDEF, bytes(8), is_extended_id=True))
+            if k == 0 and abs(fleet.t_s - 3.2) < 1e-9:
+                ups[k].seal(frames)  # lost on the way
+                continue
+            payload = encode_batch(ups[k].seal(frames))
+            if k == 1 and abs(fleet.t_s - 3.3) < 1e-9:
+                sent.append((fleet.ids[k], payload[:-3], T0_S + fleet.t_s))  # damaged
+                sent.append((fleet.ids[k], b"\x07garbage", T0_S + fleet.t_s))  # undecodable
+                payload = encode_batch(ups[k].seal((Frame(round((T0_S + 3.0) * 1e6), 0x7FF,
+                                                          bytes(8)),)))  # steps back
+            sent.append((fleet.ids[k], payload, T0_S + fleet.t_s))
+
+    def records_of(got: list) -> list:
+        return [r.to_dict() for r in got]
+
+    one = FleetCore()
+    want = []
+    for rover_id, payload, now_s in sent:
+        want += records_of(one.on_payload(rover_id, payload, now_s)[0])
+    for waiting in (2, 7):
+        core = FleetCore()
+        got = []
+        for at in range(0, len(sent), 2 * waiting):
+            part = sent[at:at + 2 * waiting]
+            for rover_id in ("rover1", "rover2"):
+                payloads = [p for r, p, _ in part if r == rover_id]
+                if not payloads:
+                    continue
+                # the same receive time for a group as for its last batch one by one
+                now_s = max(n for r, _, n in part if r == rover_id)
+                got += records_of(core.on_payloads(rover_id, payloads, now_s)[0])
+        key = sorted  # the groups interleave the two rovers' records differently
+        assert key(map(repr, got)) == key(map(repr, want))
+        # (but the first receive time: a group's is its last batch's)
+        assert {r: s[:3] + s[4:] for r, s in _rover_state(core).items()} \
+            == {r: s[:3] + s[4:] for r, s in _rover_state(one).items()}
+        assert core.counts == one.counts
+    assert any(r["kind"] == "short_circuit" and r["state"] == "confirmed" for r in want)
+    assert one.counts.undecodable == 1
+    assert one.rovers["rover2"].receiver.damaged == 1
+    assert one.rovers["rover1"].receiver.lost_batches == 1
