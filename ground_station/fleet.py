@@ -58,6 +58,7 @@ from protocols.alerts import AlertRecord, AlertState, to_json
 from protocols.keys import (
     FLEET_CAN,
     MONITOR_MEMBERS,
+    WHEELS,
     RoverKeys,
     check_rover_id,
     monitor_member_key,
@@ -68,8 +69,11 @@ from protocols.zenoh_config import drain_queries, endpoint, undeclare_all
 #: samples the batch subscriber holds between two drains (about 5 s of 250 rovers: a monitor
 #: that starts, or takes rovers over, while many rovers publish catches up without losses)
 CHANNEL_CAPACITY = 65536
-#: batches handled per loop iteration at most before the outputs get a turn
-MAX_BATCHES_PER_ROUND = 512
+#: batches handled per loop iteration at most before the outputs get a turn. A monitor that
+#: has fallen behind hands each rover's waiting batches to its pipeline together, at a lower
+#: cost per frame the more there are: 250 rovers in memory, 20 ms batches, 8.0 us/frame in
+#: rounds of 512, 6.2 in rounds of 2048 (a round then takes about 100 ms)
+MAX_BATCHES_PER_ROUND = 2048
 #: key expressions whose rover id is remembered (more are forgotten all at once)
 ROVER_KEYS_KEPT = 65536
 #: alert records each rover's AdvancedPublisher keeps for late joiners
@@ -77,6 +81,8 @@ DEFAULT_ALERT_HISTORY = 32
 #: MAVLink ticks and view refresh (wall s); health publications
 REPORT_PERIOD_S = 0.1
 HEALTH_PERIOD_S = 0.5
+#: the report rounds a health period is spread over
+HEALTH_PHASES = round(HEALTH_PERIOD_S / REPORT_PERIOD_S)
 #: the live table's refresh (wall s): it takes every rover's snapshot
 LIVE_PERIOD_S = 1.0
 
@@ -109,11 +115,14 @@ class _Stop:
 class RoverOutputs:
     """zenoh and MAVLink outputs of one watched rover; close is idempotent."""
 
-    def __init__(self, rover: FleetRover, session: Any, args: argparse.Namespace) -> None:
+    def __init__(self, rover: FleetRover, session: Any, args: argparse.Namespace,
+                 first_health_s: float = 0.0) -> None:
         import zenoh
         import zenoh.ext
 
         self.keys = RoverKeys(rover.rover_id)
+        #: when its wheels' health is next published (monitor clock)
+        self.next_health_s = first_health_s
         self._session = session
         self._closed = False
         self.mavlink: list[tuple[Any, Any]] = []
@@ -131,6 +140,15 @@ class RoverOutputs:
             self.queryable: Any = session.declare_queryable(
                 self.keys.state, zenoh.handlers.RingChannel(16))
             self._entities.append(self.queryable)
+            # (Declared: a put on a publisher costs less than the session's put of a key, and
+            # a key's first put, which a fleet monitor starting makes for every wheel at once,
+            # far more.)
+            self.health_pubs: dict[int, Any] = {
+                w: session.declare_publisher(self.keys.wheel_health(w),
+                                             encoding=zenoh.Encoding.APPLICATION_JSON,
+                                             congestion_control=zenoh.CongestionControl.DROP)
+                for w in WHEELS}
+            self._entities += list(self.health_pubs.values())
             urls = args.mavlink if args.mavlink else ["udpout:127.0.0.1:14550"]
             for url in urls:
                 if url in ("", "none") or rover.sysid is None:
@@ -154,21 +172,20 @@ class RoverOutputs:
         for out, rep in self.mavlink:
             out.send(rep.on_alert(record))
 
-    def report(self, now_s: float, rover: FleetRover, health: bool) -> None:
+    def report(self, now_s: float, rover: FleetRover) -> None:
+        """MAVLink's messages due at ``now_s``, and the wheels' health when it is due."""
+        health = now_s >= self.next_health_s
+        if health:
+            self.next_health_s = max(self.next_health_s + HEALTH_PERIOD_S, now_s)
         if not (health or self.mavlink):
             return  # (a snapshot brings the rover's objects up to date: only when used)
         snap = rover.snapshot
         if health:
-            import zenoh
-
             from ground_station.zenoh_out import health_to_json, wheel_health
 
             for w in snap.wheels:
                 if w.frames:
-                    self._session.put(self.keys.wheel_health(w.wheel),
-                                      health_to_json(w.wheel, wheel_health(w)),
-                                      encoding=zenoh.Encoding.APPLICATION_JSON,
-                                      congestion_control=zenoh.CongestionControl.DROP)
+                    self.health_pubs[w.wheel].put(health_to_json(w.wheel, wheel_health(w)))
         if self.mavlink:
             from ground_station.mavlink_reporter import wheel_reports
 
@@ -202,6 +219,7 @@ class FleetMonitor:
         self.events: list[FleetEvent] = []
         self._rover_of: dict[str, str | None] = {}  # key expression -> rover id (or None)
         self.drained_s: float | None = None
+        self._opened = 0  # rover outputs opened so far
         self._closed = False
         try:
             if args.alerts == "-":
@@ -323,7 +341,12 @@ class FleetMonitor:
                 out.close()
         else:
             rover = self.core.rovers[event.rover_id]
-            self.outputs[event.rover_id] = RoverOutputs(rover, self.session, self.args)
+            # Rovers' health publications are spread over the period, a round's share at a
+            # time (all at once, 250 rovers' took 175 ms, and every alert due meanwhile waited).
+            self._opened += 1
+            phase = (self._opened % HEALTH_PHASES) * HEALTH_PERIOD_S / HEALTH_PHASES
+            self.outputs[event.rover_id] = RoverOutputs(rover, self.session, self.args,
+                                                        first_health_s=time.monotonic() + phase)
         if not self.args.quiet:
             rover_now = self.core.rovers.get(event.rover_id)
             no_sysid = (event.kind is not EventKind.HANDED_OFF and rover_now is not None
@@ -341,11 +364,11 @@ class FleetMonitor:
         if out is not None:
             out.alert(record)
 
-    def report(self, now_s: float, health: bool) -> None:
+    def report(self, now_s: float) -> None:
         for rover_id, out in self.outputs.items():
             rover = self.core.rovers.get(rover_id)
             if rover is not None:
-                out.report(now_s, rover, health)
+                out.report(now_s, rover)
 
     def close(self) -> None:
         if self._closed:
@@ -401,7 +424,6 @@ def run_fleet(args: argparse.Namespace) -> int:
         monitor = FleetMonitor(args, session, config)
         t_end = math.inf if args.duration is None else time.monotonic() + args.duration
         next_report = 0.0
-        next_health = 0.0
         while not stop.requested and time.monotonic() < t_end:
             monitor.poll_members()
             n = monitor.poll_batches(time.monotonic())
@@ -413,10 +435,7 @@ def run_fleet(args: argparse.Namespace) -> int:
                 monitor.tick(monitor.drained_s)
             if now >= next_report:
                 next_report = now + REPORT_PERIOD_S
-                health = now >= next_health
-                if health:
-                    next_health = now + HEALTH_PERIOD_S
-                monitor.report(now, health)
+                monitor.report(now)
                 monitor.poll_queries()
                 view.update(monitor)
             if n == 0:

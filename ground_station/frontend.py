@@ -26,9 +26,12 @@ detector's arithmetic fails on one of them (only with settings far outside the i
 ranges: WheelDetector then raises, and so does ``on_batch``), the checker and stream judge
 have already judged the rest of that stretch.
 
-With the motor rate known from EmulatorStatus frames, the kernel does not go on learning an
-identifier's period from its counter steps (``StreamMonitor._learn_period``): the stream judge
-never reads a learnt period once the rate is known, and the rate is never forgotten.
+Before the motor rate or an identifier's period is known, the kernel learns the period as
+``StreamMonitor._learn_period`` does, step by step, but for the step that completes its window
+(where the period is adopted or not), which stops it. With the motor rate known from
+EmulatorStatus frames, the kernel does not go on learning an identifier's period from its
+counter steps: the stream judge never reads a learnt period once the rate is known, and the
+rate is never forgotten.
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ import numpy.typing as npt
 from ground_station import detector_bank as _db
 from ground_station.detector_bank import _njit
 from protocols.crc import _REGISTER_AFTER_ID, CRC8_TABLE, CRC8_XOR_OUT
+from protocols.stream import LEARN_STEPS
 from protocols.telemetry import (
     COUNTER_MODULUS,
     CURRENT_A_PER_BIT,
@@ -97,7 +101,8 @@ G_VOLTAGE_BIT = 18
 G_TEMPERATURE_BIT = 19
 G_RESERVED_MASK = 20
 G_MODULUS = 21
-N_G = 22
+G_LEARN_STEPS = 22
+N_G = 23
 
 # per-slot float state (``tf[slot, X]``)
 TF_LAST_T = 0
@@ -124,11 +129,13 @@ TI_LAST_FRAME = 6  # the batch row of the last accepted frame, -1: from before t
 CARRIED = -2
 TI_WHEEL_OK = 7  # the wheel's stream and conflict alarm are quiet
 TI_MISSING = 8  # bit k: counter k was skipped lately (the stream track's ``missing``)
-N_TI = 9
+#: steps in the slot's period learning (the stream track's ``steps``), -1: not learning
+TI_STEPS = 9
+N_TI = 10
 
 
 @_njit
-def _steady_kernel(start, t, ident, simple, data, g, tf, ti, last_anomaly_t, slot_of,
+def _steady_kernel(start, t, ident, simple, data, g, tf, ti, steps, last_anomaly_t, slot_of,
                    crc_table, crc_after_id, ev_kind, ev_row, ev_slot, ev_t, ev_v, n_ev):
     """Judge rows ``start..`` of the batch while they are steady (module docstring); return
     ``(the first row that is not, events written)``."""
@@ -207,6 +214,14 @@ def _steady_kernel(start, t, ident, simple, data, g, tf, ti, last_anomaly_t, slo
         # the wheel not held: no anomaly within hold_s
         if not (t_s - last_anomaly_t[j % 4] >= g[G_HOLD_S]):
             return i, n_ev
+        # the period being learnt (StreamMonitor._learn_period: a counter one on is a step of
+        # dt); the step that completes the window, where it is adopted or not, is the objects'
+        n_steps = ti[j, TI_STEPS]
+        if n_steps >= 0 and t_s - last_t > 0.0:
+            if n_steps + 1 >= g[G_LEARN_STEPS]:
+                return i, n_ev
+            steps[j, n_steps] = t_s - last_t
+            ti[j, TI_STEPS] = n_steps + 1
         # steady: commit (checker OK, stream accept, release the pending sample)
         ti[j, TI_LAST] = counter
         ti[j, TI_OK] += 1
@@ -279,6 +294,7 @@ class BatchFrontEnd:
         self.g = np.zeros(N_G)
         self.tf = np.zeros((N_SLOTS, N_TF))
         self.ti = np.zeros((N_SLOTS, N_TI), dtype=np.int64)
+        self.steps = np.zeros((N_SLOTS, LEARN_STEPS))  # the learning slots' steps (TI_STEPS)
         self.last_anomaly_t = np.zeros(4)
         streams = self.streams
         cfg = streams.config
@@ -305,6 +321,7 @@ class BatchFrontEnd:
         g[G_TEMPERATURE_BIT] = TEMPERATURE_C_PER_BIT
         g[G_RESERVED_MASK] = RESERVED_MASK_BYTE6
         g[G_MODULUS] = COUNTER_MODULUS
+        g[G_LEARN_STEPS] = LEARN_STEPS
         # (The counter is the low nibble of byte 6: the modulus is 16, and a byte modulo 16
         # is its low nibble.)
         assert COUNTER_MODULUS == 16 and RESERVED_MASK_BYTE6 == 0xF0
@@ -370,11 +387,16 @@ class BatchFrontEnd:
             last = cs.last
             ready = (last is not None and cs.candidate is None and cs.run == 0
                      and track.last_counter == last and track.tokens is not None
-                     and track.first_t is not None
-                     and (thermal or rate_known or track.learnt_period_s is not None))
+                     and track.first_t is not None)
             if not ready:
                 row_i[TI_READY] = 0
                 continue
+            # (Neither the rate nor a learnt period: the period is being learnt. With the rate
+            # known the objects go on learning, and the kernel does not: see the docstring.)
+            learning = not (thermal or rate_known or track.learnt_period_s is not None)
+            row_i[TI_STEPS] = len(track.steps) if learning else -1
+            if learning and track.steps:
+                self.steps[j, :len(track.steps)] = track.steps
             if thermal:
                 period = THERMAL_CYCLE_S * streams._time_scale
             elif streams._rate_hz is None and track.learnt_period_s is not None:
@@ -454,6 +476,9 @@ class BatchFrontEnd:
             track.tokens_t = row_f[TF_TOKENS_T]
             track.expected = row_f[TF_EXPECTED]
             track.received += row_i[TI_RECEIVED]
+            n_steps = row_i[TI_STEPS]
+            if n_steps > len(track.steps):
+                track.steps = self.steps[j, :n_steps].tolist()
             if track.missing:
                 mask = row_i[TI_MISSING]
                 for k in [k for k in track.missing if not (mask >> k) & 1]:
@@ -493,6 +518,7 @@ class BatchFrontEnd:
             events: tuple[Any, ...]) -> tuple[int, int]:
         ev_kind, ev_row, ev_slot, ev_t, ev_v = events
         stop, n_ev = _steady_kernel(start, t, ident, simple, data, self.g, self.tf, self.ti,
-                                    self.last_anomaly_t, _SLOT_OF, _CRC_TABLE, _CRC_AFTER_ID,
+                                    self.steps, self.last_anomaly_t, _SLOT_OF, _CRC_TABLE,
+                                    _CRC_AFTER_ID,
                                     ev_kind, ev_row, ev_slot, ev_t, ev_v, 0)
         return int(stop), int(n_ev)

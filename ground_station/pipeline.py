@@ -201,12 +201,12 @@ class MonitorPipeline:
     def snapshot(self) -> RoverSnapshot:
         """:meth:`RoverFdi.snapshot <ground_station.fdi.RoverFdi.snapshot>`, which changes
         nothing: after it the next batch goes on from the kernels' arrays as they are."""
-        current = self._ahead or self._current
         if self._ahead:
-            self._sync()
-        snap = self._fdi.snapshot()
-        self._current = current
-        return snap
+            # The FDI's objects are all a snapshot reads (the front end's stay behind its
+            # arrays, and _sync writes them when they are used). Writing the FDI's twice is
+            # harmless: a wheel's row is written only once after the kernel changed it.
+            self._fdi_batch.store()
+        return self._fdi.snapshot()
 
     def on_frame(self, t_s: float, arbitration_id: int, data: bytes | bytearray | memoryview,
                  *, is_extended_id: bool = False, is_remote_frame: bool = False,

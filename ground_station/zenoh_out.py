@@ -65,6 +65,13 @@ class ZenohOutError(RuntimeError):
 
 def _plain(value: Any) -> Any:
     """``value`` as plain JSON data: enums by value, numpy scalars as numbers, NaN as None."""
+    kind = type(value)  # (the common exact types first: a fleet's health is thousands a second)
+    if kind is float:
+        return value if math.isfinite(value) else None
+    if kind is str or kind is int or value is None:
+        return value
+    if kind is dict:
+        return {k if type(k) is str else str(k): _plain(v) for k, v in value.items()}
     if isinstance(value, enum.Enum):
         return _plain(value.value)
     if isinstance(value, bool) or value is None or isinstance(value, (str, int)):
@@ -91,7 +98,11 @@ def health_to_json(wheel: int, payload: Mapping[str, Any]) -> str:
         raise ZenohOutError("health payload must be a mapping")
     body = _plain(payload)
     body["wheel"] = wheel
-    return json.dumps(body, separators=(",", ":"), allow_nan=False)
+    return _COMPACT.encode(body)
+
+
+#: json.dumps(separators=(",", ":"), allow_nan=False), made once
+_COMPACT = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
 
 
 class ZenohPublisher:

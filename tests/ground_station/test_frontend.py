@@ -50,6 +50,7 @@ def state(p: MonitorPipeline) -> dict[str, Any]:
             # (With the motor rate known the period learnt is never used, and the batch path
             # does not learn it; see ground_station/frontend.py.)
             tracks[ident]["learnt_period_s"] = track.learnt_period_s
+            tracks[ident]["steps"] = list(track.steps)
     checker = {i: (s.last, s.candidate, s.run, list(s.counts), s.lost)
                for i, s in p.checker._streams.items()}
     wheels = {w: (list(ws.anomalies), ws.last_anomaly_t, ws.alarmed, ws.reason, ws.detail,
@@ -204,6 +205,18 @@ def test_a_sender_without_status_frames_gives_the_same_in_batches() -> None:
     # another simulator's stream: no EmulatorStatus, 200 Hz, the period learnt from the frames
     frames = [f for f in genuine(7, 6.0, rate_hz=200.0) if f[1] != 0x210]
     assert_same(frames, 3)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10 ** 6), mutations=st.integers(0, 40))
+def test_any_mutation_of_a_stream_without_status_frames_gives_the_same_in_batches(
+        seed: int, mutations: int) -> None:
+    # the period learnt (StreamMonitor._learn_period) in the kernel, step by step, and in the
+    # objects at the step that completes the window; mutations that break the learning
+    rng = random.Random(seed)
+    frames = [f for f in genuine(seed % 5, 2.0, rate_hz=rng.choice([50.0, 100.0, 200.0]))
+              if f[1] != 0x210]
+    assert_same(mutate(frames, rng, mutations), seed)
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
