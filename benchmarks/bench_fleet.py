@@ -107,6 +107,12 @@ def listen_alerts(port: int, conn: Any, stop: Any) -> None:
     session.close()
 
 
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -134,11 +140,15 @@ def cpu_s(pid: int) -> float:
 
 
 def run_size(n: int, seconds: float, slots: list[list[bytes]],
-             latency: bool = False, alerts_path: str | None = None) -> dict[str, float]:
+             latency: bool = False, alerts_path: str | None = None,
+             mavlink: bool = False) -> dict[str, float]:
     port = free_port()
     extra = [] if alerts_path is None else ["--alerts", f"{alerts_path}.{n}"]
+    # (MAVLink to a loopback UDP port nobody reads: what the monitor does for a ground station
+    # that is not running)
+    extra += ["--mavlink", f"udpout:127.0.0.1:{free_udp_port()}" if mavlink else "none"]
     mon = subprocess.Popen([sys.executable, "-m", "rover_hil", "monitor", "--from", "zenoh",
-                            "--zenoh-port", str(port), "--mavlink", "none", *extra],
+                            "--zenoh-port", str(port), *extra],
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
     wait_listening(port, mon)  # the monitor imports, loads its kernels, opens its session
@@ -205,6 +215,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--latency", action="store_true",
                         help=f"every 8th rover gets a short at {SHORT_AT_S:g} s; report how "
                              "long its alerts took from their frame to a zenoh subscriber")
+    parser.add_argument("--mavlink", action="store_true",
+                        help="the monitor's MAVLink outputs on (to a loopback UDP port nobody "
+                             "reads), as by default; without it --mavlink none")
     parser.add_argument("--alerts", metavar="PREFIX",
                         help="the monitor's alert records to PREFIX.<rovers> (what it raised)")
     args = parser.parse_args(argv)
@@ -217,7 +230,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'rovers':>6} {'frames/s':>9} {'sent':>8} {'processed':>9} {'lost':>5} "
           f"{'monitor CPU':>11} {'us/frame':>8} {'keeps up':>8}")
     for n in sizes:
-        r = run_size(n, args.seconds, slots, latency=args.latency, alerts_path=args.alerts)
+        r = run_size(n, args.seconds, slots, latency=args.latency, alerts_path=args.alerts,
+                     mavlink=args.mavlink)
         ok = r["processed"] == r["sent"] and r["lost_batches"] == 0 and r["seen"] == n
         print(f"{n:>6} {r['sent'] / args.seconds:>9.0f} {r['sent']:>8} {r['processed']:>9} "
               f"{r['lost_batches']:>5} {r['cpu'] * 100:>10.0f}% "

@@ -17,7 +17,9 @@ monitor:
 * its liveliness token ``rover/<id>/alive/monitor``,
 * MAVLink, one system id per rover (:func:`~ground_station.fleet_core.assign_sysid`), each
   with its own HEARTBEAT, STATUSTEXT and ESC messages, so MAVProxy or QGroundControl list N
-  vehicles on the same UDP port,
+  vehicles on the same UDP port. ESC_STATUS and ESC_TELEMETRY_1_TO_4 come every 0.5 s, with
+  the health (the single-rover monitor's 10 Hz, for 250 rovers, took more than the
+  telemetry's own judgement: 250 rovers fell behind); STATUSTEXT comes with each alert,
 * JSON lines (``--alerts``).
 
 The subscriber's channel is a ring of 65536 samples drained by the main loop (no project code
@@ -36,6 +38,7 @@ their next batch (they re-learn the motors for 2 s).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import json
 import math
@@ -162,7 +165,10 @@ class RoverOutputs:
                 out = MavlinkOutput(url, system_id=rover.sysid, signing_key_file=args.mavlink_key,
                                     allow_remote=args.mavlink_allow_remote)
                 motor = rover.pipeline.fdi.config.detector.motor
-                self.mavlink.append((out, MavlinkReporter(out.mav, reporter_config(motor))))
+                config = dataclasses.replace(reporter_config(motor),
+                                             esc_status_period_s=HEALTH_PERIOD_S,
+                                             esc_telemetry_period_s=HEALTH_PERIOD_S)
+                self.mavlink.append((out, MavlinkReporter(out.mav, config)))
         except Exception:
             self.close()
             raise
@@ -173,19 +179,17 @@ class RoverOutputs:
             out.send(rep.on_alert(record))
 
     def report(self, now_s: float, rover: FleetRover) -> None:
-        """MAVLink's messages due at ``now_s``, and the wheels' health when it is due."""
-        health = now_s >= self.next_health_s
-        if health:
-            self.next_health_s = max(self.next_health_s + HEALTH_PERIOD_S, now_s)
-        if not (health or self.mavlink):
-            return  # (a snapshot brings the rover's objects up to date: only when used)
+        """The wheels' health and MAVLink's periodic messages, when they are due (every
+        ``HEALTH_PERIOD_S``, one snapshot for both; alerts go out as they come)."""
+        if now_s < self.next_health_s:
+            return
+        self.next_health_s = max(self.next_health_s + HEALTH_PERIOD_S, now_s)
         snap = rover.snapshot
-        if health:
-            from ground_station.zenoh_out import health_to_json, wheel_health
+        from ground_station.zenoh_out import health_to_json, wheel_health
 
-            for w in snap.wheels:
-                if w.frames:
-                    self.health_pubs[w.wheel].put(health_to_json(w.wheel, wheel_health(w)))
+        for w in snap.wheels:
+            if w.frames:
+                self.health_pubs[w.wheel].put(health_to_json(w.wheel, wheel_health(w)))
         if self.mavlink:
             from ground_station.mavlink_reporter import wheel_reports
 
