@@ -37,6 +37,7 @@ sample) but never move a wheel's clock backwards.
 from __future__ import annotations
 
 import math
+from bisect import bisect_left, bisect_right
 from collections import deque
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -393,6 +394,34 @@ class RecentSamples:
 
     def __iter__(self) -> Iterator[tuple[float, float, float]]:
         return iter(self.store.rows(self.row))
+
+
+class _TimeRows:
+    """A wheel's recent samples ``(t, I, w)`` read once, and the ones within a time window:
+    what ``[s for s in rows if lo <= s[0] < hi]`` (``<= hi`` when closed) gives, in the same
+    order. Where the times never decrease (always, but for a log whose clock stepped back),
+    by bisection: the torque balance asks for a dozen windows at each look, and reading the
+    samples every time cost 10-20 ms per look."""
+
+    __slots__ = ("rows", "times", "ordered")
+
+    def __init__(self, recent: Iterable[tuple[float, float, float]]) -> None:
+        self.rows = list(recent)
+        self.times = [s[0] for s in self.rows]
+        times = self.times
+        # (False with a NaN anywhere: every pair holding one compares False, and a lone
+        # sample is checked on its own)
+        self.ordered = (all(a <= b for a, b in zip(times, times[1:]))
+                        and all(t == t for t in times[:1]))
+
+    def within(self, lo: float, hi: float, closed: bool) -> list[tuple[float, float, float]]:
+        if not self.ordered or lo != lo or hi != hi:  # (a NaN bound: no sample is within)
+            if closed:
+                return [s for s in self.rows if lo <= s[0] <= hi]
+            return [s for s in self.rows if lo <= s[0] < hi]
+        i = bisect_left(self.times, lo)
+        j = bisect_right(self.times, hi) if closed else bisect_left(self.times, hi)
+        return self.rows[i:j]
 
 
 def _recent_horizon_s(config: FdiConfig) -> float:
@@ -1019,7 +1048,9 @@ class RoverFdi:
             if other is not faulty and ov is not None and ov.change_t_s is not None and \
                     change - cfg.torque_before_s <= ov.change_t_s <= t_s:
                 return None
-        jump = self._load_jump(faulty, change, t_s)
+        # (Each wheel's recent samples read once for the look and the moments before it.)
+        rows = {id(ws): _TimeRows(ws.recent) for ws in self._wheels.values()}
+        jump = self._load_jump(faulty, change, t_s, rows)
         if jump is None:
             return None
         total, i_faulty = jump
@@ -1043,7 +1074,7 @@ class RoverFdi:
         tau = change - span - _PSEUDO_STEP_S
         last = change - span - cfg.torque_before_s - 1e-9
         while tau >= last and tau - cfg.torque_before_s >= oldest:
-            got = self._load_jump(faulty, tau, tau + span)
+            got = self._load_jump(faulty, tau, tau + span, rows)
             if got is not None:
                 squares.append(got[0] * got[0])
             tau -= _PSEUDO_STEP_S
@@ -1051,17 +1082,19 @@ class RoverFdi:
             sigma2 = max(sigma2, sum(squares) / len(squares))
         return (total * mu_b - 0.5 * mu_b * mu_b) / sigma2
 
-    def _load_jump(self, faulty: _Wheel, change: float,
-                   t_s: float) -> tuple[float, float] | None:
+    def _load_jump(self, faulty: _Wheel, change: float, t_s: float,
+                   rows: dict[int, _TimeRows] | None = None) -> tuple[float, float] | None:
         """The rover's total apparent load after ``change`` (to ``t_s``) less before it, and the
-        faulty wheel's mean current after it; None when a wheel lacks data on either side."""
+        faulty wheel's mean current after it; None when a wheel lacks data on either side.
+        ``rows``: each wheel's recent samples already read (by ``id`` of the wheel)."""
         cfg = self.config
         m = cfg.detector.motor
         total = 0.0
         i_faulty = 0.0
         for ws in self._wheels.values():
-            before = [s for s in ws.recent if change - cfg.torque_before_s <= s[0] < change]
-            after = [s for s in ws.recent if change + cfg.torque_skip_s <= s[0] <= t_s]
+            recent = rows[id(ws)] if rows is not None else _TimeRows(ws.recent)
+            before = recent.within(change - cfg.torque_before_s, change, closed=False)
+            after = recent.within(change + cfg.torque_skip_s, t_s, closed=True)
             if len(before) < 10 or len(after) < 10:
                 return None
             loads = []

@@ -7,6 +7,8 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ground_station.fdi import RoverFdi
 from protocols.motor import TABLE_I
@@ -138,3 +140,29 @@ def test_a_conflict_of_both_capped_sources_waits_for_the_estimate() -> None:
     assert all(a.wheel == wheel for a in result.alerts if a.kind.value == "short_circuit")
     assert confirmed[0].ratio is not None and abs(confirmed[0].ratio - 0.2) <= 0.05
     assert score_run(result).passed
+
+
+_TIMES = st.one_of(st.floats(-1.0, 1.0, allow_nan=False), st.sampled_from(
+    [0.0, -0.0, 0.5, float("nan"), float("inf"), -float("inf")]))
+
+
+@settings(max_examples=300, deadline=None)
+@given(steps=st.lists(st.one_of(st.floats(0.0, 0.05), st.floats(-0.05, 0.0),
+                                st.just(float("nan"))), max_size=40),
+       bounds=st.lists(st.tuples(_TIMES, _TIMES, st.booleans()), min_size=1, max_size=6))
+def test_a_window_of_recent_samples_is_what_filtering_them_gives(
+        steps: list[float], bounds: list[tuple[float, float, bool]]) -> None:
+    """The torque balance's windows (bisected where the times never decrease): the samples
+    a filter on the time keeps, in their order, for times that step back, repeat or are NaN."""
+    from ground_station.fdi import _TimeRows
+
+    t, rows = 0.0, []
+    for k, step in enumerate(steps):
+        if step == step:
+            t += step
+        rows.append((t if step == step else step, float(k), -float(k)))  # (NaN: a NaN time)
+    recent = _TimeRows(rows)
+    for lo, hi, closed in bounds:
+        want = ([s for s in rows if lo <= s[0] <= hi] if closed
+                else [s for s in rows if lo <= s[0] < hi])
+        assert repr(recent.within(lo, hi, closed)) == repr(want)
