@@ -59,7 +59,7 @@ def render(seconds: float, short_template: int | None = None,
 
 
 def publish(port: int, n: int, slots: list[list[bytes]], start_wall: float,
-            sent: mp.Value) -> None:  # type: ignore[valid-type]
+            sent: mp.Value, ramp_s: float = 0.0) -> None:  # type: ignore[valid-type]
     import zenoh
 
     from protocols.fleet_net import FleetNet, open_fleet_session
@@ -79,6 +79,8 @@ def publish(port: int, n: int, slots: list[list[bytes]], start_wall: float,
         if delay > 0:
             time.sleep(delay)
         for r, pub in enumerate(pubs):
+            if k * PERIOD_S < ramp_s * r / n:
+                continue  # (--ramp: rover r joins the fleet r/n of the ramp after the start)
             payload = bytearray(slots[r % TEMPLATES][k])
             base_us = struct.unpack_from("<Q", payload, 16)[0]
             struct.pack_into("<I", payload, 4, k)
@@ -141,7 +143,7 @@ def cpu_s(pid: int) -> float:
 
 def run_size(n: int, seconds: float, slots: list[list[bytes]],
              latency: bool = False, alerts_path: str | None = None,
-             mavlink: bool = False) -> dict[str, float]:
+             mavlink: bool = False, ramp_s: float = 0.0) -> dict[str, float]:
     port = free_port()
     extra = [] if alerts_path is None else ["--alerts", f"{alerts_path}.{n}"]
     # (MAVLink to a loopback UDP port nobody reads: what the monitor does for a ground station
@@ -156,7 +158,7 @@ def run_size(n: int, seconds: float, slots: list[list[bytes]],
     sent = mp.Value("q", 0)
     start_wall = time.time() + 1.0
     pub = mp.get_context("fork").Process(target=publish,
-                                         args=(port, n, slots, start_wall, sent))
+                                         args=(port, n, slots, start_wall, sent, ramp_s))
     pub.start()
     listener = None
     if latency:
@@ -218,6 +220,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mavlink", action="store_true",
                         help="the monitor's MAVLink outputs on (to a loopback UDP port nobody "
                              "reads), as by default; without it --mavlink none")
+    parser.add_argument("--ramp", type=float, default=0.0, metavar="S",
+                        help="rovers join one after another over the first S seconds (default "
+                             "0: all at once, the worst case)")
     parser.add_argument("--alerts", metavar="PREFIX",
                         help="the monitor's alert records to PREFIX.<rovers> (what it raised)")
     args = parser.parse_args(argv)
@@ -231,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{'monitor CPU':>11} {'us/frame':>8} {'keeps up':>8}")
     for n in sizes:
         r = run_size(n, args.seconds, slots, latency=args.latency, alerts_path=args.alerts,
-                     mavlink=args.mavlink)
+                     mavlink=args.mavlink, ramp_s=args.ramp)
         ok = r["processed"] == r["sent"] and r["lost_batches"] == 0 and r["seen"] == n
         print(f"{n:>6} {r['sent'] / args.seconds:>9.0f} {r['sent']:>8} {r['processed']:>9} "
               f"{r['lost_batches']:>5} {r['cpu'] * 100:>10.0f}% "
