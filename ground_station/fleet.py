@@ -18,15 +18,16 @@ monitor:
 * MAVLink, one system id per rover (:func:`~ground_station.fleet_core.assign_sysid`), each
   with its own HEARTBEAT, STATUSTEXT and ESC messages, so MAVProxy or QGroundControl list N
   vehicles on the same UDP port. ESC_STATUS and ESC_TELEMETRY_1_TO_4 come every 0.5 s, with
-  the health (the single-rover monitor's 10 Hz, for 250 rovers, took more than the
-  telemetry's own judgement: 250 rovers fell behind); STATUSTEXT comes with each alert,
+  the health (at the single-rover monitor's 10 Hz, 250 rovers' reports made the monitor fall
+  behind); STATUSTEXT comes with each alert,
 * JSON lines (``--alerts``).
 
 The subscriber's channel is a ring of 65536 samples drained by the main loop (no project code
 in zenoh's threads); if the monitor falls behind by more than that, the oldest batches are
 dropped there and show up as lost batches (sequence gaps) in the rover's counters, never
 silently. The loss watch of silent rovers runs only when the loop has caught up with the
-channel, so a monitor that is behind does not mistake queued telemetry for silence.
+channel, and as of the moment it found the channel empty, so a monitor that is behind does not
+mistake queued telemetry for silence.
 
 ``--fleet-member NAME`` shares the fleet with other ground stations: the liveliness token
 ``rover-hil/monitor/NAME`` announces it, the member set comes from the liveliness subscriber,
