@@ -1083,7 +1083,7 @@ class RoverFdi:
         return (total * mu_b - 0.5 * mu_b * mu_b) / sigma2
 
     def _load_jump(self, faulty: _Wheel, change: float, t_s: float,
-                   rows: dict[int, _TimeRows] | None = None) -> tuple[float, float] | None:
+                   rows: dict[int, _TimeRows]) -> tuple[float, float] | None:
         """The rover's total apparent load after ``change`` (to ``t_s``) less before it, and the
         faulty wheel's mean current after it; None when a wheel lacks data on either side.
         ``rows``: each wheel's recent samples already read (by ``id`` of the wheel)."""
@@ -1092,7 +1092,7 @@ class RoverFdi:
         total = 0.0
         i_faulty = 0.0
         for ws in self._wheels.values():
-            recent = rows[id(ws)] if rows is not None else _TimeRows(ws.recent)
+            recent = rows[id(ws)]
             before = recent.within(change - cfg.torque_before_s, change, closed=False)
             after = recent.within(change + cfg.torque_skip_s, t_s, closed=True)
             if len(before) < 10 or len(after) < 10:

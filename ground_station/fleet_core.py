@@ -368,8 +368,8 @@ class FleetCore:
         received by ``now_s``: the records and events of :meth:`on_payload` of each in turn.
 
         Consecutive plain batches go to the pipeline as one (:meth:`FleetRover.on_plains`).
-        Its alerts do not depend on where batches begin and end, and a call costs about ten
-        frames' work whatever its size, so a monitor that has fallen behind, and finds several
+        Its alerts do not depend on where batches begin and end, and each call has a cost of
+        its own whatever its size, so a monitor that has fallen behind, and finds several
         batches of a rover waiting, catches up at a lower cost per frame."""
         self.counts.batches += len(payloads)
         if not self.owns(rover_id):

@@ -148,9 +148,6 @@ class MonitorPipeline:
         # True when the batch kernels' arrays are ahead of the objects (after on_batch): the
         # objects are brought up to date the first time anything else uses them (_sync).
         self._ahead = False
-        # True when the arrays hold just what the objects hold (written by _sync for a reader
-        # that changes nothing, snapshot): the next batch need not read the objects again.
-        self._current = False
         self._front: Any = None  # the batch front end, made at the first batch
         self._fdi_batch: Any = None  # and the FDI's quiet path
         #: Called before on_frame hands the FDI a frame's news (batch mode: the FDI's quiet
@@ -188,7 +185,6 @@ class MonitorPipeline:
     def _hand_over(self) -> None:
         """The objects up to date, for a user who may change them (the next batch reads them
         again)."""
-        self._current = False
         if self._ahead:
             self._sync()
 
@@ -371,8 +367,7 @@ class MonitorPipeline:
         counts = self._counts
         # dirty: the kernel moved on from the FDI's objects; touched: Python is moving them
         ahead = self._ahead
-        current = self._current
-        self._ahead = self._current = False
+        self._ahead = False
         flags = {"dirty": ahead, "touched": False}
 
         def before_fdi() -> None:
@@ -382,7 +377,7 @@ class MonitorPipeline:
             flags["touched"] = True
 
         row = 0
-        if not (ahead or current):
+        if not ahead:
             # (Else the arrays are where the last batch left them, and nothing has changed
             # the objects since: this batch goes on from there as if the two were one.)
             front.load()
