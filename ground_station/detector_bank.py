@@ -1136,7 +1136,8 @@ G_CORRUPT_HZ = 9
 G_CORRUPT_FRACTION = 10
 G_HORIZON = 11
 G_RECENT_MIN = 12
-N_FDI_G = 13
+G_DEFERRED = 13  # block ends the kernel left for later (rows of the deferred array)
+N_FDI_G = 14
 
 # per-wheel floats
 W_T_LAST = 0
@@ -1177,7 +1178,29 @@ I_CHANNEL = 9
 I_MOVED = 10  # the wheel's newest time and values moved (a sample got past the detector)
 I_TEMP_KNOWN = 11  # the wheel has a temperature (a new one changes no meaning: the kernel's)
 I_TEMP_SET = 12  # the kernel took a temperature (W_TEMP)
-N_FDI_I = 13
+I_DEFER_LEFT = 13  # the wheel's block ends the kernel may still leave for later
+N_FDI_I = 14
+
+# A deferred block end (a row of the deferred array): the event, the estimator's block as it
+# was before the event's sample (the state RoverFdi._from_estimator starts from), the
+# temperature the kernel had taken then, and the detector's verdict after the sample.
+D_EVENT = 0
+D_N = 1
+D_T0 = 2
+D_SI = 3
+D_SW = 4
+D_SV = 5
+D_DI = 6
+D_DW = 7
+D_QI = 8
+D_QW = 9
+D_HAS_PREV = 10
+D_PREV_I = 11
+D_PREV_W = 12
+D_TEMP_SET = 13
+D_TEMP = 14
+D_VERDICT = 15
+N_DEFERRED = D_VERDICT + N_VERDICT
 
 
 @_njit
@@ -1199,9 +1222,11 @@ def _corrupt_active(good, bad, g):
 
 
 @_njit
-def _fdi_kernel(e, n_ev, ev_kind, ev_slot, ev_t, ev_v, g, fw, iw, p, state, hist, rbuf, rhc):
+def _fdi_kernel(e, n_ev, ev_kind, ev_slot, ev_t, ev_v, g, fw, iw, p, state, hist, rbuf, rhc,
+                deferred):
     """Events ``e..n_ev-1`` while they are quiet (module docstring); return ``(the first event
-    that is not, why: STOP_*, the detector's outcome code)``."""
+    that is not, why: STOP_*, the detector's outcome code)``. A quiet block end of a wheel with
+    ``I_DEFER_LEFT`` goes into ``deferred`` (``G_DEFERRED`` rows) and the kernel goes on."""
     never = -math.inf
     while e < n_ev:
         kind = ev_kind[e]
@@ -1325,8 +1350,33 @@ def _fdi_kernel(e, n_ev, ev_kind, ev_slot, ev_t, ev_v, g, fw, iw, p, state, hist
         fw[w, W_V] = voltage
         iw[w, I_MOVED] = 1
         if block_end:
-            # the estimator's block and what follows it are RoverFdi._from_estimator's
-            return e, STOP_BLOCK, outcome
+            # The estimator's block and what follows it are RoverFdi._from_estimator's. While
+            # the wheel cannot reach its nominal hold by these blocks (I_DEFER_LEFT, whatever
+            # they conclude) they end in its quiet path, and nothing the kernel does reads
+            # what they conclude: they are left for later, in order, and the kernel goes on
+            # with the block the estimator starts after this sample.
+            k = np.int64(g[G_DEFERRED])
+            if iw[w, I_DEFER_LEFT] <= 0 or k >= deferred.shape[0]:
+                return e, STOP_BLOCK, outcome
+            deferred[k, D_EVENT] = e
+            deferred[k, D_N] = n
+            deferred[k, D_T0] = fw[w, W_T0]
+            deferred[k, D_SI] = fw[w, W_SI]
+            deferred[k, D_SW] = fw[w, W_SW]
+            deferred[k, D_SV] = fw[w, W_SV]
+            deferred[k, D_DI] = fw[w, W_DI]
+            deferred[k, D_DW] = fw[w, W_DW]
+            deferred[k, D_QI] = fw[w, W_QI]
+            deferred[k, D_QW] = fw[w, W_QW]
+            deferred[k, D_HAS_PREV] = iw[w, I_HAS_PREV]
+            deferred[k, D_PREV_I] = fw[w, W_PREV_I]
+            deferred[k, D_PREV_W] = fw[w, W_PREV_W]
+            deferred[k, D_TEMP_SET] = iw[w, I_TEMP_SET]
+            deferred[k, D_TEMP] = fw[w, W_TEMP]
+            for j in range(N_VERDICT):
+                deferred[k, D_VERDICT + j] = state[ch, S_VERDICT + j]
+            g[G_DEFERRED] = k + 1
+            iw[w, I_DEFER_LEFT] -= 1
         if n == 0:
             fw[w, W_T0] = t
         iw[w, I_N] = n + 1
@@ -1345,6 +1395,15 @@ def _fdi_kernel(e, n_ev, ev_kind, ev_slot, ev_t, ev_v, g, fw, iw, p, state, hist
         fw[w, W_PREV_I] = current
         fw[w, W_PREV_W] = speed
         iw[w, I_HAS_PREV] = 1
+        if block_end:
+            # (a deferred block end: MotorEstimator.update's _clear_block; the resolutions stay)
+            iw[w, I_N] = 0
+            fw[w, W_T0] = 0.0
+            fw[w, W_SI] = fw[w, W_SW] = fw[w, W_SV] = 0.0
+            fw[w, W_DI] = fw[w, W_DW] = 0.0
+            iw[w, I_HAS_PREV] = 0
+            fw[w, W_PREV_I] = 0.0
+            fw[w, W_PREV_W] = 0.0
         if not t < fw[w, W_SHORT_CLOCK]:
             fw[w, W_SHORT_CLOCK] = t
         iw[w, I_QUIET] += 1

@@ -14,7 +14,12 @@ that, and stops at the first event that is not quiet:
 * a sample of a wheel that is not quiet, or that comes too late: :meth:`RoverFdi.on_sample`
   takes it whole;
 * a quiet sample that ends an estimator block: the kernel has done all but the block, and
-  :meth:`RoverFdi._from_estimator <ground_station.fdi.RoverFdi._from_estimator>` does the rest;
+  :meth:`RoverFdi._from_estimator <ground_station.fdi.RoverFdi._from_estimator>` does the rest.
+  While the wheel's nominal hold cannot be reached by the blocks it leaves (fewer than
+  ``nominal_hold_blocks`` in a row outside the band, so each ends in the quiet path), the
+  kernel does not stop there: it keeps the block as it was, the temperature and the
+  detector's verdict, goes on, and :meth:`FdiBatch.finish_deferred` runs those block ends in
+  order at its next stop, before anything else reads the objects;
 * a sample after which the detector names a model or the change test fires: the kernel has
   done what ``on_sample`` does up to the detector, and
   :meth:`RoverFdi._after_detector <ground_station.fdi.RoverFdi._after_detector>` does the rest;
@@ -36,11 +41,28 @@ import numpy as np
 # The kernel lives beside the detector's (numba's disk cache follows the file a function is
 # in, not the functions it calls: in another module it would keep an old detector).
 from ground_station.detector_bank import (
+    D_DI,
+    D_DW,
+    D_EVENT,
+    D_HAS_PREV,
+    D_N,
+    D_PREV_I,
+    D_PREV_W,
+    D_QI,
+    D_QW,
+    D_SI,
+    D_SV,
+    D_SW,
+    D_T0,
+    D_TEMP,
+    D_TEMP_SET,
+    D_VERDICT,
     EV_MOTOR,
     EV_THERMAL,
     EV_TICK,
     G_CORRUPT_FRACTION,
     G_CORRUPT_HZ,
+    G_DEFERRED,
     G_HORIZON,
     G_LOST_AFTER,
     G_MAX_LATE,
@@ -54,6 +76,7 @@ from ground_station.detector_bank import (
     G_TAU,
     I_BLOCK_MIN,
     I_CHANNEL,
+    I_DEFER_LEFT,
     I_DIRTY,
     I_FRAMES,
     I_HAS_PREV,
@@ -65,9 +88,11 @@ from ground_station.detector_bank import (
     I_TEMP_KNOWN,
     I_TEMP_SET,
     I_TICK_OK,
+    N_DEFERRED,
     N_FDI_G,
     N_FDI_I,
     N_FDI_W,
+    N_VERDICT,
     STOP_AFTER_DETECTOR,
     STOP_BLOCK,
     STOP_END,
@@ -99,6 +124,7 @@ from ground_station.detector_bank import (
     W_V,
     W_W,
     _fdi_kernel,
+    _make_verdict,
 )
 
 __all__ = ["EV_MOTOR", "EV_THERMAL", "EV_TICK", "STOP_AFTER_DETECTOR", "STOP_BLOCK", "STOP_END",
@@ -106,6 +132,7 @@ __all__ = ["EV_MOTOR", "EV_THERMAL", "EV_TICK", "STOP_AFTER_DETECTOR", "STOP_BLO
 
 if TYPE_CHECKING:
     from ground_station.fdi import RoverFdi
+    from protocols.alerts import AlertRecord
 
 class FdiBatch:
     """The kernel's state for one :class:`~ground_station.fdi.RoverFdi`, read from and
@@ -129,6 +156,9 @@ class FdiBatch:
         g[G_HORIZON] = fdi._recent_horizon_s
         g[G_RECENT_MIN] = _RECENT_MIN
         self._hold_blocks = fdi._nominal_hold_blocks
+        #: block ends the kernel left for later (:meth:`finish_deferred`): each wheel at most
+        #: ``nominal_hold_blocks - 1`` between two of its readings
+        self.deferred = np.zeros((4 * max(self._hold_blocks - 1, 1), N_DEFERRED))
         self._row_f = [0.0] * N_FDI_W
         self._row_i = [0] * N_FDI_I
         for ws in self.wheels:
@@ -195,6 +225,7 @@ class FdiBatch:
                            and (ws.nominal_run < self._hold_blocks or ws.assessment is None))
         iw[I_FRAMES] = iw[I_QUIET] = iw[I_DIRTY] = iw[I_MOVED] = iw[I_TEMP_SET] = 0
         iw[I_TEMP_KNOWN] = int(ws.temperature_c is not None)
+        iw[I_DEFER_LEFT] = max(self._hold_blocks - 1 - ws.nominal_run, 0)
         iw[I_CHANNEL] = ws.detector.channel
         iw[I_N] = est._n
         iw[I_BLOCK_MIN] = est._block_min_samples
@@ -260,5 +291,53 @@ class FdiBatch:
         store = self.fdi.recent  # (room reserved by the caller, RecentStore.reserve)
         stop, why, outcome = _fdi_kernel(e, n_ev, ev_kind, ev_slot, ev_t, ev_v, self.g,
                                          self.fw, self.iw, bank._params, bank._state,
-                                         bank._hist, store.buf, store.hc)
+                                         bank._hist, store.buf, store.hc, self.deferred)
         return int(stop), int(why), int(outcome)
+
+    def finish_deferred(self, events: tuple[Any, ...]) -> list[AlertRecord]:
+        """The block ends the kernel left for later (``G_DEFERRED``), in their order: each one
+        :meth:`RoverFdi._from_estimator <ground_station.fdi.RoverFdi._from_estimator>` from the
+        estimator's block as it was before the event's sample, with the temperature and the
+        detector's verdict of then. Called before anything else reads the FDI's objects.
+
+        A wheel's block ends are left only while ``nominal_run`` plus their number stays
+        below ``nominal_hold_blocks`` (``I_DEFER_LEFT``), so each ends in the quiet path,
+        whatever its assessment: the kernel's own state after it (the cleared block, the
+        lifecycle's clock, the quiet conclusions) is what that path leaves, and nothing the
+        kernel reads depends on the assessment. Only the objects the block ends alone move
+        (the estimate, the assessment, the drift and fall) are moved here."""
+        k = int(self.g[G_DEFERRED])
+        if not k:
+            return []
+        self.g[G_DEFERRED] = 0.0
+        _, _, ev_slot, ev_t, ev_v = events
+        fdi = self.fdi
+        wheels = self.wheels
+        out: list[AlertRecord] = []
+        seen = 0
+        for row in self.deferred[:k].tolist():
+            e = int(row[D_EVENT])
+            w = int(ev_slot[e])
+            seen |= 1 << w
+            ws = wheels[w]
+            est = ws.estimator
+            est._n = int(row[D_N])
+            est._t0 = row[D_T0]
+            est._si, est._sw, est._sv = row[D_SI], row[D_SW], row[D_SV]
+            est._di, est._dw = row[D_DI], row[D_DW]
+            est._q_i, est._q_w = row[D_QI], row[D_QW]
+            est._prev_i = row[D_PREV_I] if row[D_HAS_PREV] else None
+            est._prev_w = row[D_PREV_W]
+            if row[D_TEMP_SET]:
+                est._temperature_c = row[D_TEMP]
+            verdict = _make_verdict(row[D_VERDICT:D_VERDICT + N_VERDICT])
+            v0, v1, v2 = ev_v[e].tolist()
+            alerts = fdi._from_estimator(ws, float(ev_t[e]), v0, v1, v2, verdict, False, [])
+            if alerts:
+                out += alerts
+        iw = self.iw
+        hold = self._hold_blocks
+        for w in range(4):
+            if seen >> w & 1:
+                iw[w, I_DEFER_LEFT] = max(hold - 1 - wheels[w].nominal_run, 0)
+        return out

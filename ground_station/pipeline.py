@@ -450,6 +450,12 @@ class MonitorPipeline:
         e = 0
         while e < n_ev:
             e, why, outcome = fb.run(e, n_ev, events)
+            # (The block ends the kernel left for later come before anything else reads the
+            # objects, and all before the event it stopped at.)
+            deferred = fb.finish_deferred(events)
+            if deferred:
+                out += deferred
+                n_alerts += len(deferred)
             if why == STOP_END:
                 break
             if why == STOP_FULL:

@@ -26,7 +26,7 @@ from emulator.sim import RoverSim
 from ground_station.fastlog import FrameBatch
 from ground_station.pipeline import MonitorPipeline, canonical_time_s, canonical_times
 from protocols.alerts import to_json
-from protocols.telemetry import encode_motor_telemetry
+from protocols.telemetry import decode_motor_telemetry_fast, encode_motor_telemetry
 
 Frame = tuple[float, int, bytes, dict[str, bool]]
 TRACK_FIELDS = ("last_counter", "last_t", "last_frame", "pending", "pending_t", "tokens",
@@ -314,3 +314,35 @@ def test_frames_fed_one_by_one_after_a_snapshot_are_read_by_the_next_batch(
     assert [to_json(r) for r in out] == alerts
     for key in expected:
         assert got[key] == expected[key], key
+
+
+def test_a_short_present_at_power_on_gives_the_same_in_batches() -> None:
+    # The estimate lies outside the nominal band block after block while the change test is
+    # quiet (it learnt the shorted motor): the blocks that build the nominal hold up to the
+    # verdict, which the kernel may leave for later only while they cannot reach it.
+    frames = genuine(7, 12.0, [ShortCircuitFault(3, FaultModel.B, 0.3, Schedule(onset_s=0.0))])
+    alerts = assert_same(frames, 2)
+    assert any('"short_circuit"' in a and '"confirmed"' in a and '"wheel":3' in a.replace(" ", "")
+               for a in alerts)
+
+
+def quantised(frames: list[Frame], count_rad_s: float, adc_a: float) -> list[Frame]:
+    """The motor frames as an encoder and an ADC read them: speed in counts, current in bits
+    (each re-encoded with its own counter)."""
+    out = []
+    for t, ident, data, flags in frames:
+        if ident in (0x201, 0x202, 0x203, 0x204) and len(data) == 8:
+            s = decode_motor_telemetry_fast(ident, data)
+            data = encode_motor_telemetry(
+                ident - 0x200, adc_a * round(s.current_a / adc_a),
+                count_rad_s * round(s.speed_rad_s / count_rad_s), s.voltage_v, data[6] & 0x0F)
+        out.append((t, ident, data, flags))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_quantised_sensors_give_the_same_in_batches(shorted: list[Frame], seed: int) -> None:
+    # The sensors' resolutions (the smallest step between two samples) are kept by the
+    # estimator across its blocks, the sample that ends a block included.
+    frames = quantised(shorted, 2 * np.pi / 512 * 100, 12.0 / 1024)
+    assert_same(frames, seed)
