@@ -41,6 +41,8 @@ from bisect import bisect_left, bisect_right
 from collections import deque
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
+from itertools import islice
+from operator import le as _le
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -335,13 +337,18 @@ class RecentStore:
         self.buf = buf
 
     def rows(self, r: int) -> list[tuple[float, float, float]]:
+        return list(zip(*self.columns(r)))
+
+    def columns(self, r: int) -> tuple[list[float], list[float], list[float]]:
+        """Row ``r``'s times, currents and speeds, oldest first."""
         head, count = (int(x) for x in self.hc[r])
         cap = self.buf.shape[1]
         if head + count <= cap:
             part = self.buf[r, head:head + count]
         else:
             part = np.concatenate((self.buf[r, head:], self.buf[r, :head + count - cap]))
-        return [(a, b, c) for a, b, c in part.tolist()]
+        t, i, w = part.T.tolist()
+        return t, i, w
 
 
 class RecentSamples:
@@ -366,6 +373,27 @@ class RecentSamples:
         cap = store.buf.shape[1]
         store.buf[r, (int(hc[r, 0]) + count) % cap] = item
         hc[r, 1] = count + 1
+
+    def push(self, t_s: float, current_a: float, speed_rad_s: float, horizon_s: float,
+             keep: int) -> None:
+        """``append((t_s, current_a, speed_rad_s))``, then ``popleft()`` while more than
+        ``keep`` are held and the oldest is older than ``horizon_s``: one read and one write of
+        the ring's head and count."""
+        store, r = self.store, self.row
+        hc = store.hc
+        head, count = hc[r].tolist()
+        if count >= store.buf.shape[1]:
+            store.reserve(1)
+            head, count = hc[r].tolist()
+        buf = store.buf
+        cap = buf.shape[1]
+        buf[r, (head + count) % cap] = (t_s, current_a, speed_rad_s)
+        count += 1
+        while count > keep and buf[r, head, 0] < horizon_s:
+            head = (head + 1) % cap
+            count -= 1
+        hc[r, 0] = head
+        hc[r, 1] = count
 
     def extend(self, items: Iterable[tuple[float, float, float]]) -> None:
         for item in items:
@@ -406,12 +434,16 @@ class _TimeRows:
     __slots__ = ("rows", "times", "ordered")
 
     def __init__(self, recent: Iterable[tuple[float, float, float]]) -> None:
-        self.rows = list(recent)
-        self.times = [s[0] for s in self.rows]
-        times = self.times
+        if isinstance(recent, RecentSamples):
+            times, currents, speeds = recent.store.columns(recent.row)
+            self.rows = list(zip(times, currents, speeds))
+        else:
+            self.rows = list(recent)
+            times = [s[0] for s in self.rows]
+        self.times = times
         # (False with a NaN anywhere: every pair holding one compares False, and a lone
         # sample is checked on its own)
-        self.ordered = (all(a <= b for a, b in zip(times, times[1:]))
+        self.ordered = (all(map(_le, times, islice(times, 1, None)))
                         and all(t == t for t in times[:1]))
 
     def within(self, lo: float, hi: float, closed: bool) -> list[tuple[float, float, float]]:
@@ -609,12 +641,8 @@ class RoverFdi:
                         out: list[AlertRecord]) -> list[AlertRecord]:
         """The rest of :meth:`on_sample` once the detector has seen the sample (``t_last``: the
         wheel's newest time before it); the batch kernel goes on from here where it cannot."""
-        recent = ws.recent
-        recent.append((t_s, current_a, speed_rad_s))
-        if len(recent) > _RECENT_MIN:
-            horizon = t_s - self._recent_horizon_s
-            while len(recent) > _RECENT_MIN and recent[0][0] < horizon:
-                recent.popleft()
+        # (append, then drop the oldest while more than _RECENT_MIN are older than the horizon)
+        ws.recent.push(t_s, current_a, speed_rad_s, t_s - self._recent_horizon_s, _RECENT_MIN)
         if t_last is None or t_s > t_last:
             ws.t_last = t_s
         ws.values = (current_a, speed_rad_s, voltage_v)
@@ -927,19 +955,22 @@ class RoverFdi:
         tol = self._peer_sigma_max_ohm
         peers = []
         for o in self._wheels.values():
-            if o is not ws and o.assessment is not None and o.assessment.model is None:
-                e = o.estimator.estimate
-                if e.resistance_sigma_ohm < tol:
-                    peers.append(e)
-        peers.sort(key=_resistance_of)
+            if o is not ws:
+                a = o.assessment
+                if a is not None and a.model is None:
+                    e = o.estimator.estimate
+                    if e.resistance_sigma_ohm < tol:
+                        peers.append(e)
         n = len(peers)
         if n < 2:
             return None, 0.0
+        peers.sort(key=_resistance_of)
         vals = [e.resistance_ohm for e in peers]
         mid = n // 2
         median = vals[mid] if n % 2 else 0.5 * (vals[mid - 1] + vals[mid])
         # The median of n estimates scatters about 1.25 / sqrt(n) times one estimate's sigma.
-        sigma = 1.25 * sum(e.resistance_sigma_ohm for e in peers) / n / math.sqrt(n)
+        # (Summed in the same order as the sorted estimates.)
+        sigma = 1.25 * sum([e.resistance_sigma_ohm for e in peers]) / n / math.sqrt(n)
         return median, sigma
 
     @staticmethod
@@ -1104,10 +1135,13 @@ class RoverFdi:
                 span = part[-1][0] - part[0][0]
                 if span <= 0.0:
                     return None
-                i_mean = sum(s[1] for s in part) / n
-                w_mean = sum(s[2] for s in part) / n
-                w_first = sum(s[2] for s in part[:5]) / 5.0
-                w_last = sum(s[2] for s in part[-5:]) / 5.0
+                # (The columns as tuples: the same sums in the same order, without a Python
+                # step per sample; a look sums a dozen windows of each wheel.)
+                _, currents, speeds = zip(*part)
+                i_mean = sum(currents) / n
+                w_mean = sum(speeds) / n
+                w_first = sum(speeds[:5]) / 5.0
+                w_last = sum(speeds[-5:]) / 5.0
                 accel = (w_last - w_first) / (span - 4.0 * span / max(n - 1, 1))
                 loads.append(m.torque_constant_nm_a * i_mean
                              - m.viscous_friction_nm_s_rad * w_mean - m.inertia_kg_m2 * accel)

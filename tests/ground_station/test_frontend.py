@@ -10,6 +10,7 @@ pipeline's counts, the checker's and stream judge's state and the FDI's snapshot
 
 from __future__ import annotations
 
+import math
 import random
 from typing import Any
 
@@ -238,8 +239,11 @@ def test_a_batch_s_canonical_times_are_each_frame_s(values: list[float]) -> None
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.tuples(st.integers(0, 3), st.sampled_from(["append", "pop", "get", "iter"]),
-                          st.floats(-1e6, 1e6)), max_size=300),
+@given(st.lists(st.tuples(st.integers(0, 3),
+                          st.sampled_from(["append", "pop", "get", "iter", "push"]),
+                          st.floats(-1e6, 1e6) | st.integers(-12, 12).map(float)
+                          | st.just(math.nan)),
+                max_size=300),
        st.integers(1, 8))
 def test_the_recent_samples_behave_as_a_deque(ops: list[tuple[int, str, float]],
                                               capacity: int) -> None:
@@ -256,13 +260,44 @@ def test_the_recent_samples_behave_as_a_deque(ops: list[tuple[int, str, float]],
             row.append((x, -x, 2.0 * x))
             ref.append((x, -x, 2.0 * x))
         elif op == "pop" and ref:
-            assert row.popleft() == ref.popleft()
+            assert repr(row.popleft()) == repr(ref.popleft())
         elif op == "get" and ref:
-            assert row[0] == ref[0] and row[-1] == ref[-1]
+            assert (repr(row[0]), repr(row[-1])) == (repr(ref[0]), repr(ref[-1]))
+        elif op == "push":
+            # (RoverFdi's append and trim: the oldest dropped while more than `keep` are
+            # older than the horizon)
+            keep = int(abs(x)) % 5 if x == x else 2
+            horizon = x - (int(abs(x)) % 4 if x == x else 0)
+            row.push(x, -x, 2.0 * x, horizon, keep)
+            ref.append((x, -x, 2.0 * x))
+            while len(ref) > keep and ref[0][0] < horizon:
+                ref.popleft()
         if op == "iter" and r == 0:
-            store.reserve(int(abs(x)) % 20)  # growing keeps every row's order
-        assert len(row) == len(ref) and list(row) == list(ref)
+            store.reserve(int(abs(x)) % 20 if x == x else 3)  # growing keeps every row's order
+        assert len(row) == len(ref)
+        assert [repr(s) for s in row] == [repr(s) for s in ref]  # (NaN too)
 
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(st.integers(-6, 6).map(float) | st.just(math.nan),
+                          st.integers(0, 4), st.integers(0, 3)), max_size=60),
+       st.integers(1, 4))
+def test_a_push_is_an_append_then_dropping_the_old(pushes: list[tuple[float, int, int]],
+                                                    capacity: int) -> None:
+    from collections import deque
+
+    from ground_station.fdi import RecentSamples, RecentStore
+
+    row = RecentSamples(RecentStore(1, capacity), 0)
+    ref: deque[tuple[float, float, float]] = deque()
+    for t, keep, back in pushes:
+        horizon = t - back
+        row.push(t, -t, 2.0 * t, horizon, keep)
+        ref.append((t, -t, 2.0 * t))
+        while len(ref) > keep and ref[0][0] < horizon:
+            ref.popleft()
+        assert [repr(s) for s in row] == [repr(s) for s in ref]
 
 def test_observers_see_a_batch_of_empty_frames_as_frame_by_frame() -> None:
     frames: list[Frame] = [(1.0, 0x201, b"", {}), (1.1, 0x7FF, b"", {}),
