@@ -1,14 +1,14 @@
 """How large a fleet one ``monitor --from zenoh`` process keeps up with.
 
 For each fleet size N, a publisher process sends N rovers' downlink batches (20 ms each, 100 Hz
-per wheel: about 420 frames/s per rover) in real time to a real ``rover-hil monitor --from
+per wheel, each wheel's MotorThermal at 10 Hz, status and pose: 460 frames/s per rover) in real time to a real ``rover-hil monitor --from
 zenoh --mavlink none`` process on loopback, for ``--seconds`` seconds. The telemetry is
 rendered beforehand by the fleet emulator core (8 distinct rovers, replicated to N with their
 own ids and sequence numbers: the detector's cost does not depend on the values), so the
 publisher's own cost is only copying and putting batches. The monitor keeps up when it
 processed every frame sent and lost no batch; its CPU use (user + system over wall time)
-shows how close it is to its limit. Expect the per-frame Python detector (~23 us/frame) to set
-the limit: 420 frames/s x 23 us is about 1 % of a core per rover.
+shows how close it is to its limit (about 15 us of CPU per frame at 250-350 rovers, all the
+monitor's threads and zenoh included).
 
     python benchmarks/bench_fleet.py --sizes 10,40,80,100,120 --seconds 10
 """
@@ -247,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
                   + (f", frame to subscriber p50 {r['p50_ms']:.0f} ms, p99 {r['p99_ms']:.0f} "
                      f"ms, max {r['max_ms']:.0f} ms" if r["alerts"] else ""), flush=True)
     print("us/frame: monitor CPU seconds (all its threads, zenoh included) per frame "
-          "processed; one core keeps up with about 1e6 / (us/frame x 420) rovers. 'monitor "
+          "processed; one core keeps up with about 1e6 / (us/frame x 460) rovers. 'monitor "
           "CPU' is its share of one core over the run: below 100 % while falling behind means "
           "other load took the rest.")
     return 0
