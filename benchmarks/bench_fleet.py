@@ -1,8 +1,9 @@
 """How large a fleet one ``monitor --from zenoh`` process keeps up with.
 
 For each fleet size N, a publisher process sends N rovers' downlink batches (20 ms each, 100 Hz
-per wheel, each wheel's MotorThermal at 10 Hz, status and pose: 460 frames/s per rover) in real time to a real ``rover-hil monitor --from
-zenoh --mavlink none`` process on loopback, for ``--seconds`` seconds. The telemetry is
+per wheel, each wheel's MotorThermal at 10 Hz, status and pose: 460 frames/s per rover) in real
+time to a real ``rover-hil monitor --from zenoh --mavlink none`` process on loopback, for
+``--seconds`` seconds. The telemetry is
 rendered beforehand by the fleet emulator core (8 distinct rovers, replicated to N with their
 own ids and sequence numbers: the detector's cost does not depend on the values), so the
 publisher's own cost is only copying and putting batches. The monitor keeps up when it

@@ -1356,7 +1356,10 @@ def _fdi_kernel(e, n_ev, ev_kind, ev_slot, ev_t, ev_v, g, fw, iw, p, state, hist
             # what they conclude: they are left for later, in order, and the kernel goes on
             # with the block the estimator starts after this sample.
             k = np.int64(g[G_DEFERRED])
-            if iw[w, I_DEFER_LEFT] <= 0 or k >= deferred.shape[0]:
+            if (iw[w, I_DEFER_LEFT] <= 0 or k >= deferred.shape[0]
+                    or not (math.isfinite(t) and math.isfinite(current)
+                            and math.isfinite(speed) and math.isfinite(voltage))):
+                # (MotorEstimator.update takes no non-finite sample: Python's, as before)
                 return e, STOP_BLOCK, outcome
             deferred[k, D_EVENT] = e
             deferred[k, D_N] = n

@@ -83,10 +83,9 @@ class PlainBatch:
     data: npt.NDArray[np.uint8]
 
 
-def decode_plain(payload: bytes) -> PlainBatch | None:
-    """``payload`` as a :class:`PlainBatch`, or ``None`` if any of it is not plain (then
-    :func:`~protocols.downlink.decode_batch` decodes it, damage and all). The frames and their
-    times are those ``decode_batch`` gives (``t_us / 1e6``, exact below 2**53 us)."""
+def _plain_header(payload: bytes) -> tuple[int, int, int, int, int] | None:
+    """``(count, seq, dropped_frames, dropped_batches, base_us)`` of a batch whose size and
+    header allow it to be plain, else None."""
     if len(payload) < HEADER_BYTES:
         return None
     try:
@@ -97,35 +96,93 @@ def decode_plain(payload: bytes) -> PlainBatch | None:
         return None
     if base_us >= MAX_EXACT_US:
         return None
+    return count, seq, dropped_f, dropped_b, base_us
+
+
+def decode_plain(payload: bytes) -> PlainBatch | None:
+    """``payload`` as a :class:`PlainBatch`, or ``None`` if any of it is not plain (then
+    :func:`~protocols.downlink.decode_batch` decodes it, damage and all). The frames and their
+    times are those ``decode_batch`` gives (``t_us / 1e6``, exact below 2**53 us)."""
+    head = _plain_header(payload)
+    if head is None:
+        return None
+    count, seq, dropped_f, dropped_b, base_us = head
     t_s = np.empty(count)
     ident = np.empty(count, dtype=np.int64)
     data = np.empty((count, 8), dtype=np.uint8)
     # (The layout's sizes passed, not read as globals: numba's disk cache would keep another
     # module's old values.)
     if not _plain_kernel(np.frombuffer(payload, dtype=np.uint8), HEADER_BYTES,
-                         PLAIN_FRAME_BYTES, count, base_us, t_s, ident, data):
+                         PLAIN_FRAME_BYTES, np.array([count]), np.array([base_us]), t_s,
+                         ident, data):
         return None  # FD, flagged, extended, another length, or past 2**53 us
     return PlainBatch(seq, dropped_f, dropped_b, t_s, ident, data)
 
 
-def _plain_kernel_py(buf, header_bytes, frame_bytes, count, base_us, t_s, ident,  # type: ignore[no-untyped-def]
+@dataclass(frozen=True)
+class PlainGroup:
+    """Consecutive plain batches of one rover, their frames as one set of arrays (what
+    :func:`decode_plain` gives for each, concatenated): see :func:`decode_plains`."""
+
+    #: per batch: ``(seq, frames, dropped_frames, dropped_batches)``
+    headers: tuple[tuple[int, int, int, int], ...]
+    t_s: npt.NDArray[np.float64]
+    arbitration_id: npt.NDArray[np.int64]
+    data: npt.NDArray[np.uint8]
+
+
+def decode_plains(payloads: Sequence[bytes]) -> PlainGroup | None:
+    """Every one of ``payloads`` decoded as by :func:`decode_plain`, in one compiled call, or
+    None if any of them is not plain (then each goes its own way). A monitor that has fallen
+    behind finds several batches of a rover waiting: one call instead of one per batch (the
+    call and its arrays cost more than a batch's frames)."""
+    heads = []
+    total = 0
+    for payload in payloads:
+        head = _plain_header(payload)
+        if head is None:
+            return None
+        heads.append(head)
+        total += head[0]
+    t_s = np.empty(total)
+    ident = np.empty(total, dtype=np.int64)
+    data = np.empty((total, 8), dtype=np.uint8)
+    if not _plain_kernel(np.frombuffer(b"".join(payloads), dtype=np.uint8), HEADER_BYTES,
+                         PLAIN_FRAME_BYTES, np.array([h[0] for h in heads]),
+                         np.array([h[4] for h in heads]), t_s, ident, data):
+        return None
+    return PlainGroup(tuple((seq, count, dropped_f, dropped_b)
+                            for count, seq, dropped_f, dropped_b, _ in heads),
+                      t_s, ident, data)
+
+
+def _plain_kernel_py(buf, header_bytes, frame_bytes, counts, bases_us, t_s, ident,  # type: ignore[no-untyped-def]
                      data):
-    """decode_plain's frames (False at the first that is not plain)."""
-    for k in range(count):
-        at = header_bytes + k * frame_bytes
-        dt_us = (np.int64(buf[at]) | (np.int64(buf[at + 1]) << 8)
-                 | (np.int64(buf[at + 2]) << 16) | (np.int64(buf[at + 3]) << 24))
-        can_id = (np.int64(buf[at + 4]) | (np.int64(buf[at + 5]) << 8)
-                  | (np.int64(buf[at + 6]) << 16) | (np.int64(buf[at + 7]) << 24))
-        if buf[at + 8] != 8 or can_id > 0x7FF:
-            return False
-        t_us = base_us + dt_us
-        if t_us >= MAX_EXACT_US:
-            return False
-        t_s[k] = t_us / 1e6  # (as Frame.t_s: the exact float of t_us, divided once)
-        ident[k] = can_id
-        for b in range(8):
-            data[k, b] = buf[at + 9 + b]
+    """decode_plain's frames of the batches laid end to end in ``buf`` (``counts`` frames
+    each, after their headers), into one set of arrays (False at the first that is not
+    plain)."""
+    at_batch = 0
+    row = 0
+    for j in range(counts.shape[0]):
+        count = counts[j]
+        base_us = bases_us[j]
+        for k in range(count):
+            at = at_batch + header_bytes + k * frame_bytes
+            dt_us = (np.int64(buf[at]) | (np.int64(buf[at + 1]) << 8)
+                     | (np.int64(buf[at + 2]) << 16) | (np.int64(buf[at + 3]) << 24))
+            can_id = (np.int64(buf[at + 4]) | (np.int64(buf[at + 5]) << 8)
+                      | (np.int64(buf[at + 6]) << 16) | (np.int64(buf[at + 7]) << 24))
+            if buf[at + 8] != 8 or can_id > 0x7FF:
+                return False
+            t_us = base_us + dt_us
+            if t_us >= MAX_EXACT_US:
+                return False
+            t_s[row] = t_us / 1e6  # (as Frame.t_s: the exact float of t_us, divided once)
+            ident[row] = can_id
+            for b in range(8):
+                data[row, b] = buf[at + 9 + b]
+            row += 1
+        at_batch += header_bytes + count * frame_bytes
     return True
 
 
@@ -261,6 +318,16 @@ class FleetRover:
             t_in = np.concatenate([p.t_s for p in plains])
             ident = np.concatenate([p.arbitration_id for p in plains])
             data = np.concatenate([p.data for p in plains])
+        return self._on_frames(t_in, ident, data, now_s)
+
+    def on_plain_group(self, group: PlainGroup, now_s: float) -> list[AlertRecord]:
+        """:meth:`on_plains` of the batches of ``group`` (the same records and state)."""
+        for seq, count, dropped_f, dropped_b in group.headers:
+            self.receiver.on_header(seq, count, dropped_f, dropped_b)
+        return self._on_frames(group.t_s, group.arbitration_id, group.data, now_s)
+
+    def _on_frames(self, t_in: npt.NDArray[np.float64], ident: npt.NDArray[np.int64],
+                   data: npt.NDArray[np.uint8], now_s: float) -> list[AlertRecord]:
         t = np.maximum.accumulate(t_in)  # never backwards, as on the bus
         if self.last_frame_t_s is not None:
             t = np.maximum(t, self.last_frame_t_s)
@@ -376,10 +443,14 @@ class FleetCore:
             self.counts.not_mine += len(payloads)
             self._seen.add(rover_id)
             return [], []
+        rover = self.rovers.get(rover_id)
+        if rover is not None and len(payloads) > 1:
+            group = decode_plains(payloads)
+            if group is not None:
+                return rover.on_plain_group(group, now_s), []
         records: list[AlertRecord] = []
         events: list[FleetEvent] = []
         plains: list[PlainBatch] = []
-        rover = self.rovers.get(rover_id)
         for payload in payloads:
             plain = decode_plain(payload)
             decoded = None

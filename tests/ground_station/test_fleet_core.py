@@ -154,6 +154,7 @@ def test_plain_batches_as_arrays_give_what_decoded_frames_give(
     def run(plain: bool) -> tuple[list, dict]:
         if not plain:
             monkeypatch.setattr(fleet_core, "decode_plain", lambda payload: None)
+            monkeypatch.setattr(fleet_core, "decode_plains", lambda payloads: None)
         fleet = FleetEmulatorCore(rover_ids(2), resolve_mission("patrol"), seed=5)
         core = FleetCore()
         ups = [Uplink() for _ in range(2)]
@@ -211,6 +212,29 @@ def test_a_plain_batch_reads_the_frames_decode_batch_reads() -> None:
     assert plain.t_s.tolist() == [f.t_s for f in decoded.frames]
     assert plain.arbitration_id.tolist() == [f.arbitration_id for f in decoded.frames]
     assert [bytes(row) for row in plain.data] == [f.data for f in decoded.frames]
+
+
+def test_plain_batches_waiting_together_read_as_each_reads_alone() -> None:
+    from ground_station.fleet_core import decode_plain, decode_plains
+
+    payloads = [encode_batch(Batch(seq, tuple(
+        Frame(1_800_000_000_000_000 + 10_000 * seq + 7 * k, 0x201 + (seq + k) % 8,
+              bytes([seq, k] * 4)) for k in range(1 + seq % 5)), seq % 3, seq % 2))
+        for seq in range(7)]
+    group = decode_plains(payloads)
+    alone = [decode_plain(p) for p in payloads]
+    assert group is not None and all(a is not None for a in alone)
+    assert group.headers == tuple((a.seq, len(a.t_s), a.dropped_frames, a.dropped_batches)
+                                  for a in alone if a is not None)
+    assert group.t_s.tolist() == [t for a in alone if a for t in a.t_s.tolist()]
+    assert group.arbitration_id.tolist() == [
+        i for a in alone if a for i in a.arbitration_id.tolist()]
+    assert [bytes(r) for r in group.data] == [bytes(r) for a in alone if a for r in a.data]
+    # one batch that is not plain, anywhere: each goes its own way
+    odd = encode_batch(Batch(9, (Frame(1_800_000_000_000_000, 0x201, bytes(4)),)))
+    for at in (0, 3, 7):
+        assert decode_plains(payloads[:at] + [odd] + payloads[at:]) is None
+    assert decode_plains(payloads[:2] + [payloads[2][:-1]]) is None  # damaged
 
 
 @settings(max_examples=2000)
