@@ -932,8 +932,18 @@ def entry_for(sc: Scenario, ms: MotorSet, path: Path, stats: dict, ppm: float) -
 
 def generate(scs: list[Scenario], run_set: str, out: Path, fmt: str, thermal_frames: bool,
              enc: Encoder) -> list[dict]:
+    return generate_jobs([(sc, run_set, out) for sc in scs], fmt, thermal_frames, enc)
+
+
+def generate_jobs(jobs: list[tuple[Scenario, str, Path]], fmt: str, thermal_frames: bool,
+                  enc: Encoder) -> list[dict]:
+    """``generate`` of each ``(scenario, motor set, directory)``, every one in a single batch
+    of the simulator (its steps cost the same for one scenario as for several; each
+    scenario's inputs, hardware and noise are its own)."""
     items = [(sc, MOTOR_SETS[sc.motor_set or run_set] if run_set == "table1" else MOTOR_SETS[run_set])
-             for sc in scs]
+             for sc, run_set, _ in jobs]
+    scs = [sc for sc, _, _ in jobs]
+    outs = [out for _, _, out in jobs]
     for sc, _ms in items:
         if sc.duration < 40 or sc.duration > 120:
             print(f"warning: {sc.name} lasts {sc.duration} s (40-120 s wanted)", file=sys.stderr)
@@ -943,7 +953,7 @@ def generate(scs: list[Scenario], run_set: str, out: Path, fmt: str, thermal_fra
     print(f"simulated {len(items)} scenarios ({sum(sc.duration for sc in scs):.0f} s of rover time) "
           f"in {t_sim:.1f} s", flush=True)
     manifest = []
-    for (sc, ms), r in zip(items, res):
+    for (sc, ms), r, out in zip(items, res, outs):
         tw = time.perf_counter()
         ts, ids, rows, st = make_frames(sc, ms, r, enc, thermal_frames)
         path = out / f"{sc.name}.{fmt}"

@@ -23,7 +23,8 @@ from protocols.alerts import AlertKind, AlertRecord, AlertState
 pytestmark = pytest.mark.slow
 
 
-#: The scenarios the tests replay, per motor set; each set is simulated in one batch.
+#: The scenarios the tests replay, per motor set; all are simulated in one batch (the same
+#: logs, to the byte, as each set's own batch: each scenario's inputs and noise are its own).
 SCENARIOS = {"table1": ("healthy_cold_climb", "healthy_200hz", "healthy_25hz",
                         "b20_poweron_w1", "b20_abrupt_25hz_w3"),
              "v24": ("healthy_rough",)}
@@ -34,17 +35,18 @@ Logs = dict[tuple[str, str], tuple[dict, Path | None]]
 def logs(tmp_path_factory: pytest.TempPathFactory) -> Logs:
     """(scenario, motor set) -> (its manifest entry, the rover's motor file or None)."""
     sim = load_tool("pwm_rover_sim")
-    out: Logs = {}
+    jobs = []
+    motors: dict[str, Path | None] = {}
     for motor_set, names in SCENARIOS.items():
         where = tmp_path_factory.mktemp(motor_set)
-        scenarios = [s for s in sim.scenarios() if s.name in names]
-        motor = None
+        motors[motor_set] = None
         if motor_set != "table1":
-            motor = where / "motor.toml"
-            motor.write_text(sim.MOTOR_SETS[motor_set].motor_toml())
-        for entry in sim.generate(scenarios, motor_set, where, "blf", False, sim.Encoder()):
-            out[entry["name"], motor_set] = (entry, motor)
-    return out
+            motors[motor_set] = where / "motor.toml"
+            motors[motor_set].write_text(sim.MOTOR_SETS[motor_set].motor_toml())
+        jobs += [(s, motor_set, where) for s in sim.scenarios() if s.name in names]
+    entries = sim.generate_jobs(jobs, "blf", False, sim.Encoder())
+    return {(entry["name"], motor_set): (entry, motors[motor_set])
+            for entry, (_, motor_set, _) in zip(entries, jobs, strict=True)}
 
 
 def _replayed(logs: Logs, name: str,
