@@ -113,8 +113,7 @@ def decode_plain(payload: bytes) -> PlainBatch | None:
     # (The layout's sizes passed, not read as globals: numba's disk cache would keep another
     # module's old values.)
     if not _plain_kernel(np.frombuffer(payload, dtype=np.uint8), HEADER_BYTES,
-                         PLAIN_FRAME_BYTES, np.array([count]), np.array([base_us]), t_s,
-                         ident, data):
+                         PLAIN_FRAME_BYTES, np.array([[count, base_us]]), t_s, ident, data):
         return None  # FD, flagged, extended, another length, or past 2**53 us
     return PlainBatch(seq, dropped_f, dropped_b, t_s, ident, data)
 
@@ -148,24 +147,23 @@ def decode_plains(payloads: Sequence[bytes]) -> PlainGroup | None:
     ident = np.empty(total, dtype=np.int64)
     data = np.empty((total, 8), dtype=np.uint8)
     if not _plain_kernel(np.frombuffer(b"".join(payloads), dtype=np.uint8), HEADER_BYTES,
-                         PLAIN_FRAME_BYTES, np.array([h[0] for h in heads]),
-                         np.array([h[4] for h in heads]), t_s, ident, data):
+                         PLAIN_FRAME_BYTES, np.array([(h[0], h[4]) for h in heads]), t_s,
+                         ident, data):
         return None
     return PlainGroup(tuple((seq, count, dropped_f, dropped_b)
                             for count, seq, dropped_f, dropped_b, _ in heads),
                       t_s, ident, data)
 
 
-def _plain_kernel_py(buf, header_bytes, frame_bytes, counts, bases_us, t_s, ident,  # type: ignore[no-untyped-def]
-                     data):
-    """decode_plain's frames of the batches laid end to end in ``buf`` (``counts`` frames
-    each, after their headers), into one set of arrays (False at the first that is not
-    plain)."""
+def _plain_kernel_py(buf, header_bytes, frame_bytes, heads, t_s, ident, data):  # type: ignore[no-untyped-def]
+    """decode_plain's frames of the batches laid end to end in ``buf`` (``heads``: each one's
+    frame count and base time in us) into one set of arrays (False at the first frame that is
+    not plain)."""
     at_batch = 0
     row = 0
-    for j in range(counts.shape[0]):
-        count = counts[j]
-        base_us = bases_us[j]
+    for j in range(heads.shape[0]):
+        count = heads[j, 0]
+        base_us = heads[j, 1]
         for k in range(count):
             at = at_batch + header_bytes + k * frame_bytes
             dt_us = (np.int64(buf[at]) | (np.int64(buf[at + 1]) << 8)
