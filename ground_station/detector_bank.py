@@ -1182,24 +1182,17 @@ I_DEFER_LEFT = 13  # the wheel's block ends the kernel may still leave for later
 N_FDI_I = 14
 
 # A deferred block end (a row of the deferred array): the event, the estimator's block as it
-# was before the event's sample (the state RoverFdi._from_estimator starts from), the
-# temperature the kernel had taken then, and the detector's verdict after the sample.
+# was before the event's sample (the state RoverFdi._from_estimator starts from: its count,
+# whether it has a previous sample, and W_T0..W_PREV_W in their order), the temperature the
+# kernel had taken then, and the detector's verdict after the sample.
 D_EVENT = 0
 D_N = 1
-D_T0 = 2
-D_SI = 3
-D_SW = 4
-D_SV = 5
-D_DI = 6
-D_DW = 7
-D_QI = 8
-D_QW = 9
-D_HAS_PREV = 10
-D_PREV_I = 11
-D_PREV_W = 12
-D_TEMP_SET = 13
-D_TEMP = 14
-D_VERDICT = 15
+D_HAS_PREV = 2
+D_TEMP_SET = 3
+D_TEMP = 4
+D_BLOCK = 5
+N_BLOCK = W_PREV_W + 1 - W_T0
+D_VERDICT = D_BLOCK + N_BLOCK
 N_DEFERRED = D_VERDICT + N_VERDICT
 
 
@@ -1363,19 +1356,11 @@ def _fdi_kernel(e, n_ev, ev_kind, ev_slot, ev_t, ev_v, g, fw, iw, p, state, hist
                 return e, STOP_BLOCK, outcome
             deferred[k, D_EVENT] = e
             deferred[k, D_N] = n
-            deferred[k, D_T0] = fw[w, W_T0]
-            deferred[k, D_SI] = fw[w, W_SI]
-            deferred[k, D_SW] = fw[w, W_SW]
-            deferred[k, D_SV] = fw[w, W_SV]
-            deferred[k, D_DI] = fw[w, W_DI]
-            deferred[k, D_DW] = fw[w, W_DW]
-            deferred[k, D_QI] = fw[w, W_QI]
-            deferred[k, D_QW] = fw[w, W_QW]
             deferred[k, D_HAS_PREV] = iw[w, I_HAS_PREV]
-            deferred[k, D_PREV_I] = fw[w, W_PREV_I]
-            deferred[k, D_PREV_W] = fw[w, W_PREV_W]
             deferred[k, D_TEMP_SET] = iw[w, I_TEMP_SET]
             deferred[k, D_TEMP] = fw[w, W_TEMP]
+            for j in range(N_BLOCK):
+                deferred[k, D_BLOCK + j] = fw[w, W_T0 + j]
             for j in range(N_VERDICT):
                 deferred[k, D_VERDICT + j] = state[ch, S_VERDICT + j]
             g[G_DEFERRED] = k + 1

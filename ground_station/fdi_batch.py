@@ -41,19 +41,10 @@ import numpy as np
 # The kernel lives beside the detector's (numba's disk cache follows the file a function is
 # in, not the functions it calls: in another module it would keep an old detector).
 from ground_station.detector_bank import (
-    D_DI,
-    D_DW,
+    D_BLOCK,
     D_EVENT,
     D_HAS_PREV,
     D_N,
-    D_PREV_I,
-    D_PREV_W,
-    D_QI,
-    D_QW,
-    D_SI,
-    D_SV,
-    D_SW,
-    D_T0,
     D_TEMP,
     D_TEMP_SET,
     D_VERDICT,
@@ -88,6 +79,7 @@ from ground_station.detector_bank import (
     I_TEMP_KNOWN,
     I_TEMP_SET,
     I_TICK_OK,
+    N_BLOCK,
     N_DEFERRED,
     N_FDI_G,
     N_FDI_I,
@@ -133,6 +125,20 @@ __all__ = ["EV_MOTOR", "EV_THERMAL", "EV_TICK", "STOP_AFTER_DETECTOR", "STOP_BLO
 if TYPE_CHECKING:
     from ground_station.fdi import RoverFdi
     from protocols.alerts import AlertRecord
+
+def _set_block(est: Any, n: int, block: list[float], has_prev: Any) -> None:
+    """The estimator block of :class:`~ground_station.estimator.MotorEstimator` ``est``: its
+    sample count and the values of ``W_T0..W_PREV_W`` in their order (``has_prev``: whether
+    the previous sample's current is one)."""
+    t0, si, sw, sv, di, dw, q_i, q_w, prev_i, prev_w = block
+    est._n = n
+    est._t0 = t0
+    est._si, est._sw, est._sv = si, sw, sv
+    est._di, est._dw = di, dw
+    est._q_i, est._q_w = q_i, q_w
+    est._prev_i = prev_i if has_prev else None
+    est._prev_w = prev_w
+
 
 class FdiBatch:
     """The kernel's state for one :class:`~ground_station.fdi.RoverFdi`, read from and
@@ -268,14 +274,7 @@ class FdiBatch:
             ws.t_last = fw[W_T_LAST]
             ws.values = (fw[W_I], fw[W_W], fw[W_V])
         if iw[I_QUIET]:
-            est = ws.estimator
-            est._n = iw[I_N]
-            est._t0 = fw[W_T0]
-            est._si, est._sw, est._sv = fw[W_SI], fw[W_SW], fw[W_SV]
-            est._di, est._dw = fw[W_DI], fw[W_DW]
-            est._q_i, est._q_w = fw[W_QI], fw[W_QW]
-            est._prev_i = fw[W_PREV_I] if iw[I_HAS_PREV] else None
-            est._prev_w = fw[W_PREV_W]
+            _set_block(ws.estimator, iw[I_N], fw[W_T0:W_PREV_W + 1], iw[I_HAS_PREV])
             # the quiet judgement's conclusions (RoverFdi._after_detector, its short path)
             ws.last_nominal = None
             ws.model = None
@@ -321,13 +320,7 @@ class FdiBatch:
             seen |= 1 << w
             ws = wheels[w]
             est = ws.estimator
-            est._n = int(row[D_N])
-            est._t0 = row[D_T0]
-            est._si, est._sw, est._sv = row[D_SI], row[D_SW], row[D_SV]
-            est._di, est._dw = row[D_DI], row[D_DW]
-            est._q_i, est._q_w = row[D_QI], row[D_QW]
-            est._prev_i = row[D_PREV_I] if row[D_HAS_PREV] else None
-            est._prev_w = row[D_PREV_W]
+            _set_block(est, int(row[D_N]), row[D_BLOCK:D_BLOCK + N_BLOCK], row[D_HAS_PREV])
             if row[D_TEMP_SET]:
                 est._temperature_c = row[D_TEMP]
             verdict = _make_verdict(row[D_VERDICT:D_VERDICT + N_VERDICT])
